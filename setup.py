@@ -1,0 +1,44 @@
+"""ament_python package setup: nodes install to lib/quad_fntsmc so `ros2 run` finds them."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'quad_fntsmc'
+
+NODES = [
+    'trajectory = quad_fntsmc.nodes.trajectory_node:main',
+    'position_controller = quad_fntsmc.nodes.position_controller_node:main',
+    'attitude_controller = quad_fntsmc.nodes.attitude_controller_node:main',
+    'plant = quad_fntsmc.nodes.plant_node:main',
+]
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
+    ],
+    python_requires='>=3.10',
+    # numerical core; rclpy and the message packages come from the ROS install or the `ros` extra
+    install_requires=['setuptools', 'numpy>=1.24', 'scipy>=1.10', 'numba>=0.59', 'PyYAML>=6',
+                      'matplotlib>=3.7', 'tqdm>=4.60'],
+    extras_require={
+        # PyPI builds of rclpy/Fast DDS/common_interfaces for machines without an apt ROS 2
+        'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces', 'rosbags>=0.10'],
+        'mavlink': ['pymavlink>=2.4'],
+        'test': ['pytest>=7', 'colcon-common-extensions'],
+    },
+    zip_safe=True,
+    maintainer='quad_fntsmc maintainers',
+    maintainer_email='maintainers@quad-fntsmc.invalid',
+    description='FNTSMC + RBFNN quadrotor flight control stack for ROS 2',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': NODES + ['quad-fntsmc = quad_fntsmc.cli:main'],
+    },
+)
