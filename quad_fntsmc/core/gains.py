@@ -2,7 +2,8 @@
 
 The core validates gain mappings against these specs (:func:`validate_gains`); the ROS nodes build
 their ``ParameterDescriptor``s from the same specs, so a range is written once. Cross-constraints
-between gains of one group live in the group's ``check`` function.
+between gains of one group live in the group's ``check`` function. Default *values* are not
+here: they live in ``config/gains_<controller>.yaml`` only (loaded by ``core/controllers.py``).
 """
 
 import math
@@ -23,7 +24,6 @@ class GainSpec:
     """
 
     name: str
-    default: object
     low: float
     high: float
     description: str
@@ -74,14 +74,11 @@ class GainGroup:
     specs: Sequence[GainSpec]
     check: Optional[Callable[[Mapping[str, object]], None]] = field(default=None)
 
-    def defaults(self):
-        """Default values of the group, coerced."""
-        return {s.name: s.coerce(self.name, s.default) for s in self.specs}
+    def validate(self, values):
+        """Return ``values`` (a complete mapping of this group) coerced and cross-checked.
 
-    def validate(self, values=None):
-        """Return defaults overridden by ``values``, all coerced and cross-checked.
-
-        Unknown names raise ConfigError: a typo in a gain file must not be silently ignored.
+        Unknown or missing names raise ConfigError: a typo in a gain file must not be silently
+        ignored, and there are no hidden defaults.
         """
         values = dict(values or {})
         known = {s.name: s for s in self.specs}
@@ -89,9 +86,13 @@ class GainGroup:
         if unknown:
             msg = f'{self.name}: unknown gain(s) {unknown}; known: {sorted(known)}'
             raise ConfigError(msg)
+        missing = sorted(set(known) - set(values))
+        if missing:
+            msg = f'{self.name}: missing gain(s) {missing}'
+            raise ConfigError(msg)
         out = {}
         for name, spec in known.items():
-            out[name] = spec.coerce(self.name, values.get(name, spec.default))
+            out[name] = spec.coerce(self.name, values[name])
         if self.check is not None:
             self.check(out)
         return out
@@ -100,8 +101,8 @@ class GainGroup:
 def validate_gains(groups, values):
     """Validate a nested mapping ``{group: {gain: value}}`` against ``groups`` (name -> GainGroup).
 
-    Returns the complete, coerced mapping; raises ConfigError on the first problem and changes
-    nothing else.
+    ``values`` must be complete (merge overrides onto the YAML defaults first). Returns the coerced
+    mapping; raises ConfigError on the first problem.
     """
     values = dict(values or {})
     unknown = sorted(set(values) - set(groups))
