@@ -58,7 +58,7 @@ class GainSpec:
             bad = bad or (self.integer and v != round(v))
             if bad:
                 kind = 'whole number' if self.integer else 'value'
-                msg = f'{where}: {v!r} is outside the allowed {kind} range {self.interval()}'
+                msg = f'{where}: {float(v):g} is outside the allowed {kind} range {self.interval()}'
                 raise ConfigError(msg)
         return float(arr.ravel()[0]) if self.size == 1 else arr
 
