@@ -1,0 +1,54 @@
+# Default gains of the FNTSMC (+RBFNN) controller (quad_fntsmc/core/fntsmc.py).
+# The ONLY place the defaults live. Structure: {half: {group: {gain: value}}}.
+# 3-vectors are per axis: position [x, y, z], attitude [roll, pitch, yaw].
+# Gains are per unit mass / inertia (m/s^2, rad/s^2), so they fit any 0.3-3 kg vehicle with T/W >= 2.
+# Controller "fntsmc" = these values with rbfnn.enabled: 0 in both halves (fntsmc.VARIANT_OVERRIDES).
+# Source tags: [5.2] = design/algorithm.md table 5.2; [tuned] = changed after closed-loop runs.
+position:
+  fntsmc:
+    alpha: [0.7142857142857143, 0.7142857142857143, 0.7142857142857143]  # [-] 5/7, must be in (0.5, 1) [5.2]
+    beta: [1.5, 1.5, 1.5]        # [m^(1-alpha)/s] manifold gain, eq. (8) [5.2]
+    sigma: [0.05, 0.05, 0.05]    # [m] C1 patch half-width, eq. (9) [5.2]
+    k1: [2.0, 2.0, 2.0]          # [1/s] linear reaching gain [5.2]
+    k2: [1.0, 1.0, 1.0]          # [(m/s)^(1-rho)/s] power reaching gain [5.2]
+    rho: [0.5, 0.5, 0.5]         # [-] reaching exponent [5.2]
+    k_s: [0.0, 0.0, 0.0]         # [m/s^2] robust tanh term, off (hurts with noise) [5.2]
+    eps_b: [0.05, 0.05, 0.05]    # [m/s] tanh boundary layer (unused while k_s = 0) [5.2]
+  rbfnn:
+    enabled: 1                   # [-] 1 = fntsmc_rbfnn, 0 = fntsmc
+    nodes: 5                     # [-] Gaussian nodes per channel [5.2]
+    width: 1.0                   # [-] node width b on normalised inputs [5.2]
+    scale_e: [1.0, 1.0, 1.0]     # [m] input scale c1 [5.2]
+    scale_edot: [1.0, 1.0, 1.0]  # [m/s] input scale c2 [5.2]
+    gamma: [20.0, 20.0, 20.0]    # [(m/s^2)/(m/s)/s] learning rate [5.2]
+    sigma_w: [0.05, 0.05, 0.05]  # [1/s] sigma-modification leakage [5.2]
+    w_max: [30.0, 30.0, 30.0]    # [m/s^2] weight norm bound [5.2]
+  limits:
+    tilt_max: 0.6108652381980153 # [rad] 35 deg [5.2]
+    thrust_min: 0.15             # [-] of nominal max thrust (~0.3 g specific thrust at T/W 2) [5.2]
+    thrust_max: 0.9              # [-] of nominal max thrust (headroom for torque) [PROPOSED]
+attitude:
+  fntsmc:
+    alpha: [0.7142857142857143, 0.7142857142857143, 0.7142857142857143]  # [-] 5/7 [5.2]
+    beta: [8.0, 8.0, 8.0]        # [rad^(1-alpha)/s] manifold gain [5.2]
+    sigma: [0.02, 0.02, 0.02]    # [rad] C1 patch half-width [5.2]
+    k1: [15.0, 15.0, 15.0]       # [1/s] linear reaching gain [5.2]
+    k2: [5.0, 5.0, 5.0]          # [(rad/s)^(1-rho)/s] power reaching gain [5.2]
+    rho: [0.5, 0.5, 0.5]         # [-] reaching exponent [5.2]
+    k_s: [0.0, 0.0, 0.0]         # [rad/s^2] robust tanh term, off [5.2]
+    eps_b: [0.05, 0.05, 0.05]    # [rad/s] tanh boundary layer [5.2]
+  rbfnn:
+    enabled: 1                   # [-]
+    nodes: 5                     # [-] [5.2]
+    width: 1.0                   # [-] [5.2]
+    scale_e: [0.3, 0.3, 0.3]     # [rad] input scale c1 [5.2]
+    scale_edot: [1.0, 1.0, 1.0]  # [rad/s] input scale c2 [5.2]
+    gamma: [200.0, 200.0, 200.0] # [(rad/s^2)/(rad/s)/s] learning rate [5.2]
+    sigma_w: [0.05, 0.05, 0.05]  # [1/s] leakage [5.2]
+    w_max: [300.0, 300.0, 300.0] # [rad/s^2] weight norm bound [5.2]
+  command_filter:
+    omega_n: 40.0                # [rad/s] Theta_d filter natural frequency [5.2]
+    zeta: 0.9                    # [-] [5.2]
+    ff_scale: 1.0                # [-] Theta_d_ddot feed-forward scale, P5 (0 under heavy noise) [5.2]
+  limits:
+    torque: [1.0, 1.0, 1.0]      # [-] of VehicleParams.torque_max() per axis [PROPOSED]
