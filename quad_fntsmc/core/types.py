@@ -1,0 +1,216 @@
+"""Typed value objects of the public API (frames and units on every field).
+
+World frame ENU, body frame FLU, quaternion ``(x, y, z, w)`` rotating body vectors into the world
+frame, SI units. Each object converts to and from the flat kernel arrays of :mod:`.layout`.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from quad_fntsmc.core import layout as L
+
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+def _vec(value, n):
+    arr = np.array(value, dtype=np.float64).reshape(-1)
+    if arr.shape != (n,):
+        from quad_fntsmc.errors import ConfigError
+        msg = f'expected {n} values, got {arr.size}'
+        raise ConfigError(msg)
+    return arr
+
+
+@dataclass(frozen=True)
+class State:
+    """Rigid-body state of the vehicle.
+
+    Attributes:
+        position: [m] world ENU.
+        velocity: [m/s] world ENU.
+        quaternion: (x, y, z, w), body FLU -> world ENU.
+        angular_velocity: [rad/s] body FLU.
+    """
+
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    quaternion: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0, 1.0]))
+    angular_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self):
+        """Store every field as a float64 array of the right length."""
+        object.__setattr__(self, 'position', _vec(self.position, 3))
+        object.__setattr__(self, 'velocity', _vec(self.velocity, 3))
+        object.__setattr__(self, 'quaternion', _vec(self.quaternion, 4))
+        object.__setattr__(self, 'angular_velocity', _vec(self.angular_velocity, 3))
+
+    def is_finite(self):
+        """True when every field is finite and the quaternion is not zero."""
+        return bool(np.all(np.isfinite(self.to_meas(True))) and np.any(self.quaternion != 0.0))
+
+    def to_meas(self, adapt=True, out=None):
+        """The kernel measurement array (layout.MEAS_SIZE); ``adapt`` enables online estimation."""
+        m = np.empty(L.MEAS_SIZE) if out is None else out
+        m[L.P] = self.position
+        m[L.V] = self.velocity
+        m[L.Q] = self.quaternion
+        m[L.W] = self.angular_velocity
+        m[L.ADAPT] = 1.0 if adapt else 0.0
+        return m
+
+    @classmethod
+    def from_array(cls, x):
+        """From a plant state or measurement array (first 13 entries)."""
+        x = np.asarray(x, dtype=np.float64)
+        return cls(x[L.P].copy(), x[L.V].copy(), x[L.Q].copy(), x[L.W].copy())
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A trajectory sample (flat outputs and their derivatives).
+
+    Attributes:
+        position [m], velocity [m/s], acceleration [m/s^2], jerk [m/s^3], snap [m/s^4]: world ENU.
+        yaw [rad] (ENU, from +x towards +y), yaw_rate [rad/s], yaw_acc [rad/s^2].
+    """
+
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    acceleration: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    jerk: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    snap: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    yaw: float = 0.0
+    yaw_rate: float = 0.0
+    yaw_acc: float = 0.0
+
+    def __post_init__(self):
+        """Store vectors as float64 arrays and scalars as floats."""
+        for name in ('position', 'velocity', 'acceleration', 'jerk', 'snap'):
+            object.__setattr__(self, name, _vec(getattr(self, name), 3))
+        for name in ('yaw', 'yaw_rate', 'yaw_acc'):
+            object.__setattr__(self, name, float(getattr(self, name)))
+
+    def to_array(self, out=None):
+        """The kernel reference array (layout.REF_SIZE)."""
+        r = np.empty(L.REF_SIZE) if out is None else out
+        r[L.RP] = self.position
+        r[L.RV] = self.velocity
+        r[L.RA] = self.acceleration
+        r[L.RJ] = self.jerk
+        r[L.RS] = self.snap
+        r[L.RYAW] = self.yaw
+        r[L.RYAW_RATE] = self.yaw_rate
+        r[L.RYAW_ACC] = self.yaw_acc
+        return r
+
+    @classmethod
+    def from_array(cls, r):
+        """From a kernel reference array (e.g. ``trajectory.sample(t)``)."""
+        r = np.asarray(r, dtype=np.float64)
+        return cls(r[L.RP].copy(), r[L.RV].copy(), r[L.RA].copy(), r[L.RJ].copy(),
+                   r[L.RS].copy(), r[L.RYAW], r[L.RYAW_RATE], r[L.RYAW_ACC])
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """Position loop -> attitude loop.
+
+    Attributes:
+        thrust: collective thrust [N] along body +z.
+        quaternion: desired attitude (x, y, z, w), body -> world.
+        body_rate: desired body rate feed-forward [rad/s] FLU.
+        body_accel: desired body angular acceleration feed-forward [rad/s^2] FLU.
+        valid: False when the position loop could not compute an executable setpoint.
+    """
+
+    thrust: float = 0.0
+    quaternion: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0, 1.0]))
+    body_rate: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    body_accel: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    valid: bool = True
+
+    def __post_init__(self):
+        """Normalise field types."""
+        object.__setattr__(self, 'thrust', float(self.thrust))
+        object.__setattr__(self, 'quaternion', _vec(self.quaternion, 4))
+        object.__setattr__(self, 'body_rate', _vec(self.body_rate, 3))
+        object.__setattr__(self, 'body_accel', _vec(self.body_accel, 3))
+        object.__setattr__(self, 'valid', bool(self.valid))
+
+    def to_array(self, out=None):
+        """The kernel attitude-setpoint array (layout.ATTSP_SIZE)."""
+        a = np.empty(L.ATTSP_SIZE) if out is None else out
+        a[L.SP_THRUST] = self.thrust
+        a[L.SP_Q] = self.quaternion
+        a[L.SP_W] = self.body_rate
+        a[L.SP_WDOT] = self.body_accel
+        a[L.SP_VALID] = 1.0 if self.valid else 0.0
+        return a
+
+    @classmethod
+    def from_array(cls, a):
+        """From a kernel attitude-setpoint array."""
+        a = np.asarray(a, dtype=np.float64)
+        return cls(a[L.SP_THRUST], a[L.SP_Q].copy(), a[L.SP_W].copy(), a[L.SP_WDOT].copy(),
+                   a[L.SP_VALID] > 0.5)
+
+
+@dataclass(frozen=True)
+class PositionInfo:
+    """Diagnostics of one position-loop update.
+
+    Attributes:
+        u_p: virtual control (commanded acceleration, gravity excluded) [m/s^2] ENU.
+        fhat: network estimate of the lumped position disturbance [m/s^2] (zeros without one).
+        s: sliding variable per axis (zeros for controllers without one).
+        weight_norm: norm of the position networks' weights.
+        saturated: u_p was clamped by the tilt or thrust limit.
+    """
+
+    u_p: np.ndarray
+    fhat: np.ndarray
+    s: np.ndarray
+    weight_norm: float
+    saturated: bool
+
+    @classmethod
+    def from_array(cls, p):
+        """From a kernel position-info array."""
+        p = np.asarray(p, dtype=np.float64)
+        return cls(p[L.PI_UP].copy(), p[L.PI_FHAT].copy(), p[L.PI_S].copy(),
+                   float(p[L.PI_WNORM]), bool(p[L.PI_SAT] > 0.5))
+
+
+@dataclass(frozen=True)
+class Command:
+    """Controller output: what the mixer or the autopilot receives.
+
+    Attributes:
+        thrust: collective thrust [N] along body +z (FLU).
+        torque: [N m] body FLU.
+        valid: False when the inputs were invalid (NaN/inf); thrust and torque are then safe
+            finite values and the caller must fail safe.
+        saturated: the command was clipped to the vehicle's limits.
+        attitude_d: desired roll, pitch, yaw [rad] (ZYX).
+        fhat: attitude-channel disturbance estimate [rad/s^2] (zeros without a network).
+        s: attitude sliding variable (zeros for controllers without one).
+        weight_norm: norm of the attitude networks' weights.
+    """
+
+    thrust: float
+    torque: np.ndarray
+    valid: bool
+    saturated: bool = False
+    attitude_d: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    fhat: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    weight_norm: float = 0.0
+
+    @classmethod
+    def from_array(cls, o):
+        """From a kernel output array."""
+        o = np.asarray(o, dtype=np.float64)
+        return cls(float(o[L.O_THRUST]), o[L.O_TORQUE].copy(), bool(o[L.O_VALID] > 0.5),
+                   bool(o[L.O_SAT] > 0.5), o[L.O_ATT_D].copy(), o[L.O_FHAT].copy(),
+                   o[L.O_S].copy(), float(o[L.O_WNORM]))
