@@ -1,0 +1,57 @@
+# Default gains of the PX4-style cascaded PID baseline (quad_fntsmc/core/pid.py).
+# The ONLY place these defaults live. Structure: {half: {group: {gain: value}}}.
+# Gains are per unit mass / inertia (m/s^2, rad/s^2), so one set flies any vehicle from its nominal
+# VehicleParams (the controller multiplies by nominal mass / inertia).
+# Tags: [PX4] = PX4 default parameter (PX4-Autopilot main, *_params.yaml / parameter reference),
+#       [PX4->SI] = PX4 normalised value converted (see below), [tuned] = changed after closed-loop
+#       runs on the default 1.5 kg vehicle (quad_fntsmc.core.sim scenarios), reason given.
+#
+# Rate-loop conversion [PX4->SI]: PX4's rate PID outputs a normalised torque u in [-1, 1]; we take
+# u = 1 as the vehicle's full per-axis torque (two rotors at max, two at zero), so
+#   k [rad/s^2 per rad/s] = k_PX4 * tau_max / I.
+# Default 1.5 kg vehicle (Iris values, vehicle.py): f_max = 5.84e-6 * 1100^2 = 7.066 N per rotor,
+#   roll/pitch: tau_max = 2 * (0.25/sqrt 2) * 7.066 = 2.498 N m, I = 0.029125 -> 85.8 rad/s^2
+#   yaw:        tau_max = 2 * 0.06 * 7.066 = 0.848 N m,         I = 0.055225 -> 15.35 rad/s^2
+position:
+  position:
+    kp_xy: 0.95          # [1/s] MPC_XY_P [PX4]
+    kp_z: 1.0            # [1/s] MPC_Z_P [PX4]
+  velocity:
+    kp_xy: 1.8           # [1/s] MPC_XY_VEL_P_ACC [PX4]
+    kp_z: 4.0            # [1/s] MPC_Z_VEL_P_ACC [PX4]
+    ki_xy: 0.4           # [1/s^2] MPC_XY_VEL_I_ACC [PX4]
+    ki_z: 2.0            # [1/s^2] MPC_Z_VEL_I_ACC [PX4]
+    kd_xy: 0.2           # [-] MPC_XY_VEL_D_ACC [PX4]
+    kd_z: 0.0            # [-] MPC_Z_VEL_D_ACC [PX4]
+    int_max_xy: 9.80665  # [m/s^2] PX4 bounds only z explicitly (by g); xy the same bound here
+    int_max_z: 9.80665   # [m/s^2] PX4 _velocityControl: |i_z| <= g
+    d_cutoff_hz: 5.0     # [Hz] MPC_VELD_LP [PX4]
+  limits:
+    vel_max_xy: 12.0     # [m/s] MPC_XY_VEL_MAX [PX4]
+    vel_max_up: 3.0      # [m/s] MPC_Z_VEL_MAX_UP [PX4]
+    vel_max_down: 1.5    # [m/s] MPC_Z_VEL_MAX_DN [PX4]
+    tilt_max_deg: 45.0   # [deg] MPC_TILTMAX_AIR [PX4]
+    thrust_min: 0.12     # [-] MPC_THR_MIN [PX4]
+    thrust_max: 0.9      # [-] PX4 MPC_THR_MAX is 1.0; 0.9 keeps torque headroom in our mixer
+attitude:
+  attitude:
+    kp_roll: 6.5         # [1/s] MC_ROLL_P [PX4]
+    kp_pitch: 6.5        # [1/s] MC_PITCH_P [PX4]
+    kp_yaw: 2.8          # [1/s] MC_YAW_P [PX4]
+    yaw_weight: 0.4      # [-] MC_YAW_WEIGHT [PX4]
+    rate_max_rp: 3.839724354387525   # [rad/s] MC_ROLLRATE_MAX = MC_PITCHRATE_MAX 220 deg/s [PX4]
+    rate_max_yaw: 3.490658503988659  # [rad/s] MC_YAWRATE_MAX 200 deg/s [PX4]
+  rate:
+    kp_rp: 12.87         # [1/s] MC_ROLLRATE_P 0.15 * 85.8 [PX4->SI]
+    ki_rp: 17.16         # [1/s^2] MC_ROLLRATE_I 0.2 * 85.8 [PX4->SI]
+    kd_rp: 0.2573        # [-] MC_ROLLRATE_D 0.003 * 85.8 [PX4->SI]
+    ff_rp: 0.0           # [1/s] MC_ROLLRATE_FF 0 [PX4]
+    int_lim_rp: 25.73    # [rad/s^2] MC_RR_INT_LIM 0.3 * 85.8 [PX4->SI]
+    kp_yaw: 3.071        # [1/s] MC_YAWRATE_P 0.2 * 15.35 [PX4->SI]
+    ki_yaw: 1.535        # [1/s^2] MC_YAWRATE_I 0.1 * 15.35 [PX4->SI]
+    kd_yaw: 0.0          # [-] MC_YAWRATE_D 0 [PX4]
+    ff_yaw: 0.0          # [1/s] MC_YAWRATE_FF 0 [PX4]
+    int_lim_yaw: 4.606   # [rad/s^2] MC_YR_INT_LIM 0.3 * 15.35 [PX4->SI]
+    d_cutoff_hz: 30.0    # [Hz] IMU_DGYRO_CUTOFF [PX4]
+    gyro_comp: 0         # [-] PX4 has no w x Jw term
+    torque_limit: 1.0    # [-] of VehicleParams.torque_max(); the mixer does the rest
