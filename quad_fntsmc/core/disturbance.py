@@ -201,7 +201,8 @@ class Disturbance:
         try:
             events = list(events)
         except TypeError:
-            msg = f'Disturbance.gust_events: {self.gust_events!r} is not a list of (t0, duration, peak)'
+            msg = (f'Disturbance.gust_events: {self.gust_events!r} is not a list of '
+                   f'(t0, duration, peak)')
             raise ConfigError(msg) from None
         if len(events) > MAX_GUST_EVENTS:
             msg = (f'Disturbance.gust_events: {len(events)} events, at most {MAX_GUST_EVENTS} '
@@ -277,7 +278,7 @@ class Disturbance:
         return max(float(np.linalg.norm(self.wind_mean)), 1.0)
 
     def gust_table(self):
-        """The turbulence table, shape (3, GUST_K, 6): rows (a [m/s], W [rad/m], phi, e_x, e_y, e_z).
+        """Turbulence table, shape (3, GUST_K, 6): rows (a [m/s], W [rad/m], phi, e_x, e_y, e_z).
 
         Deterministic for a given ``seed`` (numpy ``default_rng(seed)``).
         """

@@ -393,7 +393,7 @@ def derivative(t, x, veh, omega_cmd, dist, xdot):
 
 @numba.njit(**JIT)
 def rk4_step_work(t, dt, x, veh, omega_cmd, dist, x_out, work):
-    """:func:`rk4_step` with a caller-provided scratch array ``work`` (WORK_SIZE,): no allocation."""
+    """:func:`rk4_step` with a caller-provided scratch ``work`` (WORK_SIZE,): no allocation."""
     k1 = work[_WK_K:_WK_K + _NX]
     k2 = work[_WK_K + _NX:_WK_K + 2 * _NX]
     k3 = work[_WK_K + 2 * _NX:_WK_K + 3 * _NX]
