@@ -219,17 +219,26 @@ class Hover(_Base):
         return _stack(tau.size, d, self._params['yaw'])
 
 
+def _smoothstep9_table() -> NDArray[np.float64]:
+    """(5, 10): row k holds the u^j coefficients of d^k s / du^k (see :func:`_smoothstep9`)."""
+    c = np.zeros(10)
+    c[5:] = (126.0, -420.0, 540.0, -315.0, 70.0)
+    rows = [np.pad(np.polynomial.polynomial.polyder(c, k), (0, k)) if k else c
+            for k in range(_NDER)]
+    return np.array(rows)
+
+
+_SMOOTH9 = _smoothstep9_table()
+
+
 def _smoothstep9(u: NDArray[np.float64]) -> NDArray[np.float64]:
     """s(u) = 126u^5 - 420u^6 + 540u^7 - 315u^8 + 70u^9 and its 4 derivatives, shape (n, 5).
 
     s(0) = 0, s(1) = 1, derivatives 1..4 vanish at both ends (snap-continuous step).
     """
-    c = np.zeros(10)
-    c[5:] = (126.0, -420.0, 540.0, -315.0, 70.0)
-    out = np.empty((u.size, _NDER))
-    for k in range(_NDER):
-        out[:, k] = np.polynomial.polynomial.polyval(u, c)
-        c = np.polynomial.polynomial.polyder(c)
+    out = np.zeros((u.size, _NDER))
+    for coef in _SMOOTH9.T[::-1]:  # Horner, elementwise: identical for any len(u)
+        out = out * u[:, None] + coef
     return out
 
 
