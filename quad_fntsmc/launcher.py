@@ -1,0 +1,623 @@
+"""``quad-fntsmc launch``: the four nodes as separate processes, supervised, measured, recorded.
+
+Each node runs as ``python -m quad_fntsmc.nodes.<module> --ros-args --params-file FILE
+-r __ns:=NS -p ...`` (works from a source checkout and from an install). The launcher
+
+- warms the numba cache first (one controller update, one plant step) so the four children load
+  compiled kernels instead of compiling them at the same time;
+- puts each child in its own process group (a terminal Ctrl-C reaches only the launcher, which
+  then stops the children in order) with ``PR_SET_PDEATHSIG`` on Linux (a launcher killed
+  outright still takes its children with it);
+- supervises: when one node exits, the others get SIGINT, then SIGTERM and SIGKILL after a grace
+  period; the dead node's name, exit status and last output lines are printed, exit code 1;
+- watches the graph in-process (rclpy, raw subscriptions, :mod:`quad_fntsmc.recording`) until
+  ``--duration`` seconds of *sim* time (plant stamps / ``/clock``) have passed;
+- prints the figures of ``quad-fntsmc sim`` computed by the same function, optionally as one JSON
+  object, writes a rosbag2 (``--record``) and a plot (``--plot``).
+
+Exit codes: 0 done, 1 a node died or the graph stalled, 2 bad arguments/config, 130 interrupted.
+"""
+
+import argparse
+import collections
+import ctypes
+import ctypes.util
+import datetime
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, Sequence
+
+from quad_fntsmc.errors import ConfigError, QuadFntsmcError
+
+NODES = (
+    ('trajectory', 'trajectory_node'),
+    ('position_controller', 'position_controller_node'),
+    ('attitude_controller', 'attitude_controller_node'),
+    ('plant', 'plant_node'),
+)
+"""(node name, module in ``quad_fntsmc.nodes``), in start order (the plant last)."""
+
+PARAMS_FILE = 'quad_fntsmc.yaml'
+DEFAULT_CONTROLLER = 'fntsmc_rbfnn'
+PLANT_DURATION_MARGIN_S = 0.5
+"""The plant runs this much sim time past ``--duration`` (the launcher decides the end)."""
+TAIL_LINES = 30
+"""Lines of a node's output kept for the report when it dies."""
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+# ---------------------------------------------------------------------------------------------
+# child processes
+_PR_SET_PDEATHSIG = 1
+
+
+def _load_prctl():
+    if not sys.platform.startswith('linux'):
+        return None
+    try:
+        return ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+
+_PRCTL = _load_prctl()
+
+
+def _die_with_parent():
+    """Runs in the child between fork and exec: get SIGTERM when the launcher dies."""
+    if _PRCTL is not None:
+        _PRCTL(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+
+
+@dataclass
+class Child:
+    """One supervised node process; ``tail`` keeps its last output lines (stdout + stderr)."""
+
+    name: str
+    argv: Sequence[str]
+    popen: Optional[subprocess.Popen] = None
+    tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=TAIL_LINES))
+    reader: Optional[threading.Thread] = None
+
+    @property
+    def pid(self):
+        """Process id (None before start)."""
+        return None if self.popen is None else self.popen.pid
+
+    @property
+    def returncode(self):
+        """Exit code (negative: killed by that signal); None while running."""
+        return None if self.popen is None else self.popen.poll()
+
+    def alive(self):
+        """True while the process runs."""
+        return self.popen is not None and self.popen.poll() is None
+
+    def signal(self, signum):
+        """Send ``signum`` if the process still runs."""
+        if self.alive():
+            try:
+                self.popen.send_signal(signum)
+            except ProcessLookupError:
+                pass
+
+
+def _pump(child, echo):
+    """Copy a child's output into its tail, and to our stderr with a ``[name]`` prefix."""
+    stream = child.popen.stdout
+    for raw in iter(stream.readline, b''):
+        line = raw.decode('utf-8', 'replace').rstrip('\n')
+        child.tail.append(line)
+        if echo:
+            try:
+                sys.stderr.write(f'[{child.name}] {line}\n')
+            except (OSError, ValueError):
+                echo = False
+    stream.close()
+
+
+class ProcessGroup:
+    """Start children, report the first one that exits, stop all of them cleanly.
+
+    Stopping is SIGINT to every child (an rclpy node shuts down cleanly on it), SIGTERM after
+    ``grace_s``, SIGKILL after ``kill_after_s`` more; every child is reaped.
+    """
+
+    def __init__(self, children, env=None, echo=True):
+        self.children = list(children)
+        self.env = env
+        self.echo = echo
+
+    def start(self):
+        """Spawn every child, then start the output readers (no extra thread exists at fork)."""
+        try:
+            for child in self.children:
+                child.popen = subprocess.Popen(
+                    list(child.argv), env=self.env, stdin=subprocess.DEVNULL,
+                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, process_group=0,
+                    preexec_fn=_die_with_parent)
+        finally:
+            for child in self.children:
+                if child.popen is not None:
+                    child.reader = threading.Thread(target=_pump, args=(child, self.echo),
+                                                    name=f'pump-{child.name}', daemon=True)
+                    child.reader.start()
+
+    def first_exited(self):
+        """The first child (in start order) that is no longer running, or None."""
+        for child in self.children:
+            if child.popen is not None and child.popen.poll() is not None:
+                return child
+        return None
+
+    def stop(self, grace_s=5.0, kill_after_s=2.0):
+        """Stop every running child: SIGINT, then SIGTERM, then SIGKILL. Returns ``{name: rc}``."""
+        running = [c for c in self.children if c.alive()]
+        for child in running:
+            child.signal(signal.SIGINT)
+        self._wait(running, grace_s)
+        for child in running:
+            child.signal(signal.SIGTERM)
+        self._wait(running, kill_after_s)
+        for child in running:
+            child.signal(signal.SIGKILL)
+        for child in self.children:
+            if child.popen is not None:
+                child.popen.wait()
+        for child in self.children:
+            if child.reader is not None:
+                child.reader.join(timeout=2.0)
+        return {c.name: c.returncode for c in self.children}
+
+    @staticmethod
+    def _wait(children, timeout_s):
+        deadline = time.monotonic() + timeout_s
+        while any(c.alive() for c in children) and time.monotonic() < deadline:
+            time.sleep(0.02)
+
+
+def describe_exit(returncode):
+    """``'exit code 3'`` or ``'signal SIGKILL'`` for a Popen return code."""
+    if returncode is None:
+        return 'still running'
+    if returncode < 0:
+        try:
+            return f'signal {signal.Signals(-returncode).name}'
+        except ValueError:
+            return f'signal {-returncode}'
+    return f'exit code {returncode}'
+
+
+def stopped_cleanly(returncode):
+    """A child that ended normally after our SIGINT: 0, or by SIGINT/SIGTERM."""
+    return returncode in (0, -signal.SIGINT, -signal.SIGTERM)
+
+
+# ---------------------------------------------------------------------------------------------
+# configuration
+@dataclass(frozen=True)
+class RunConfig:
+    """What one launch runs (resolved from the command line, the params file and the scenario)."""
+
+    params_file: Path
+    namespace: str
+    scenario: Optional[str]
+    controller: str
+    duration_s: float
+    lockstep: bool
+    metric_start_s: float
+    vehicle: object  # core.vehicle.VehicleParams of the plant (mixer saturation figure)
+
+
+def normalize_namespace(ns):
+    """``'uav1'`` -> ``'/uav1'``; ``''``/``'/'`` -> ``'/'``."""
+    ns = (ns or '').strip()
+    return '/' + ns.strip('/') if ns.strip('/') else '/'
+
+
+def find_params_file(explicit=None):
+    """The params file: ``explicit``, else the package's ``config/quad_fntsmc.yaml``.
+
+    The package's file is looked up like every config file of the core
+    (:func:`quad_fntsmc.core.config.config_dirs`): the source tree's ``config/``, then
+    ``<prefix>/share/quad_fntsmc/config`` of the install this module lives in.
+    """
+    if explicit:
+        path = Path(explicit).expanduser()
+        if not path.is_file():
+            msg = f'--params {path}: no such file'
+            raise ConfigError(msg)
+        return path.resolve()
+    from quad_fntsmc.core.config import find_config_file
+    return find_config_file(PARAMS_FILE).resolve()
+
+
+def _node_section(data, node):
+    """The ``ros__parameters`` of ``node`` in a params mapping (``/**`` for the common ones)."""
+    for key, value in data.items():
+        name = str(key).rstrip('/').split('/')[-1]
+        if (name == node or key == node) and isinstance(value, dict):
+            params = value.get('ros__parameters')
+            if isinstance(params, dict):
+                return params
+    return {}
+
+
+def resolve_config(args):
+    """A :class:`RunConfig` from parsed arguments (ConfigError when something does not fit)."""
+    from quad_fntsmc.core.config import load_yaml
+    from quad_fntsmc.core.scenarios import get_scenario
+    from quad_fntsmc.core.vehicle import VehicleParams
+    params_file = find_params_file(args.params)
+    data = load_yaml(params_file)
+    common = _node_section(data, '**')
+    scenario_name = args.scenario or common.get('scenario') or None
+    scenario = get_scenario(scenario_name) if scenario_name else None
+    controller = args.controller or _node_section(data, 'position_controller').get(
+        'controller') or DEFAULT_CONTROLLER
+    from quad_fntsmc.core.controllers import CONTROLLER_NAMES
+    if controller not in CONTROLLER_NAMES:
+        msg = f'--controller {controller!r}: known: {", ".join(CONTROLLER_NAMES)}'
+        raise ConfigError(msg)
+    if args.duration is not None:
+        duration = args.duration
+    elif scenario is not None:
+        duration = scenario.duration
+    else:
+        duration = float(_node_section(data, 'plant').get('duration_s') or 0.0)
+    if not (math.isfinite(duration) and duration > 0):
+        msg = ('--duration: give a positive sim duration [s] (no scenario and no plant '
+               'duration_s in the params file)')
+        raise ConfigError(msg)
+    lockstep = args.lockstep or bool(common.get('lockstep', False))
+    return RunConfig(
+        params_file=params_file, namespace=normalize_namespace(args.namespace),
+        scenario=scenario_name, controller=controller, duration_s=float(duration),
+        lockstep=lockstep, metric_start_s=scenario.metric_start if scenario else 5.0,
+        vehicle=scenario.vehicle if scenario else VehicleParams())
+
+
+def _fmt(value):
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def node_parameters(cfg, node):
+    """The ``-p`` overrides each node gets (docs/interfaces.md, Parameters)."""
+    p = {'lockstep': cfg.lockstep, 'use_sim_time': cfg.lockstep and node != 'plant'}
+    if cfg.scenario:
+        p['scenario'] = cfg.scenario
+    if node == 'trajectory' and cfg.scenario:
+        p['kind'] = 'scenario'
+    if node in ('position_controller', 'attitude_controller'):
+        p['controller'] = cfg.controller
+    if node == 'plant':
+        p['publish_clock'] = cfg.lockstep  # real time: every node on the wall clock
+        p['duration_s'] = cfg.duration_s + PLANT_DURATION_MARGIN_S
+        p['exit_on_finish'] = False
+    return p
+
+
+def node_command(cfg, node, module, python=None):
+    """argv of one node process."""
+    argv = [python or sys.executable, '-m', f'quad_fntsmc.nodes.{module}', '--ros-args',
+            '--params-file', str(cfg.params_file), '-r', f'__ns:={cfg.namespace}']
+    for key, value in node_parameters(cfg, node).items():
+        argv += ['-p', f'{key}:={_fmt(value)}']
+    return argv
+
+
+def child_env():
+    """Our environment, plus this package on PYTHONPATH (a source checkout run from anywhere)."""
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[1])
+    parts = [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p]
+    if root not in parts:
+        env['PYTHONPATH'] = os.pathsep.join([root, *parts])
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def warm_numba_cache(cfg):
+    """Compile (or load from cache) the kernels once here so the children only load them."""
+    import numpy as np
+    from quad_fntsmc.core.controllers import make_controller
+    from quad_fntsmc.core.types import Reference, State
+    ctrl = make_controller(cfg.controller)
+    ctrl.update(0.0, State(position=(0.0, 0.0, 1.0)), Reference(position=(0.0, 0.0, 1.0)))
+    try:
+        from quad_fntsmc.core.sim import Plant
+        plant = Plant(vehicle=cfg.vehicle)
+        plant.step(cfg.vehicle.mass * 9.81, np.zeros(3), 0.002)
+        plant.measure()
+        if cfg.scenario:
+            from quad_fntsmc.core.scenarios import get_scenario
+            get_scenario(cfg.scenario).trajectory.sample(np.array([0.0]))
+    except Exception as exc:  # noqa: BLE001 - warming is best effort; the nodes report errors
+        print(f'quad-fntsmc launch: warning: warming the plant kernels failed: {exc}',
+              file=sys.stderr)
+
+
+# ---------------------------------------------------------------------------------------------
+# in-process monitor
+class Monitor:
+    """An rclpy node (own context, no signal handlers) capturing the graph's topics raw."""
+
+    def __init__(self, cfg, record):
+        import rclpy
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+        from quad_fntsmc import recording
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('launch_monitor', namespace=cfg.namespace,
+                                      context=self.context, enable_rosout=False)
+        self.capture = recording.Capture(recording.streams(record))
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        self.subs = []
+        for key, stream in self.capture.streams.items():
+            self.subs.append(self.node.create_subscription(
+                recording.message_class(stream.msgtype), stream.topic,
+                lambda data, k=key: self.capture.add(k, data, time.monotonic_ns()), qos,
+                raw=True))
+        self.executor = self._make_executor()
+        self.executor.add_node(self.node)
+
+    def _make_executor(self):
+        try:  # the C++ events executor costs ~25 us per message instead of ~150 us
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor(context=self.context)
+        except (ImportError, AttributeError, RuntimeError):
+            from rclpy.executors import SingleThreadedExecutor
+            return SingleThreadedExecutor(context=self.context)
+
+    def spin_for(self, seconds):
+        """Process incoming messages for ``seconds`` of wall time."""
+        deadline = time.monotonic() + seconds
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            self.executor.spin_once(timeout_sec=min(left, 0.05))
+
+    def close(self):
+        """Destroy the node and shut the private context down."""
+        import rclpy
+        try:
+            self.executor.shutdown()
+        except Exception:  # noqa: BLE001 - best effort at teardown
+            pass
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+# ---------------------------------------------------------------------------------------------
+class _Interrupt:
+    """SIGINT/SIGTERM handler for the run: first one stops the run, they never raise."""
+
+    def __init__(self):
+        self.signum = None
+        self._saved = {}
+
+    def __enter__(self):
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._saved[signum] = signal.signal(signum, self._handle)
+            except ValueError:  # not the main thread: leave the handlers alone
+                pass
+        return self
+
+    def _handle(self, signum, _frame):
+        self.signum = self.signum or signum
+
+    def __exit__(self, *exc):
+        for signum, handler in self._saved.items():
+            signal.signal(signum, handler)
+        return False
+
+
+def build_parser():
+    """Arguments of ``quad-fntsmc launch``."""
+    p = argparse.ArgumentParser(
+        prog='quad-fntsmc launch',
+        description='Run the trajectory, position_controller, attitude_controller and plant '
+                    'nodes as separate processes, supervise them and report the tracking figures.')
+    p.add_argument('--params', metavar='FILE', help='params file (default: the package\'s '
+                   'config/quad_fntsmc.yaml)')
+    p.add_argument('--namespace', default='/', metavar='NS', help='namespace of the graph')
+    p.add_argument('--scenario', metavar='NAME', help='named scenario (core.scenarios)')
+    p.add_argument('--controller', metavar='NAME', help='fntsmc_rbfnn | fntsmc | pid | se3')
+    p.add_argument('--duration', type=float, metavar='S',
+                   help='sim time to run [s] (default: the scenario duration)')
+    p.add_argument('--lockstep', action='store_true',
+                   help='step the graph in lockstep on /clock (as fast as it can go)')
+    p.add_argument('--record', metavar='DIR', help='write a rosbag2 of the graph\'s topics')
+    p.add_argument('--json', action='store_true', help='print one JSON object')
+    p.add_argument('--plot', metavar='FILE.png', help='write a plot of the flight')
+    p.add_argument('--quiet', action='store_true', help='do not echo the nodes\' output')
+    p.add_argument('--startup-timeout', type=float, default=120.0, metavar='S',
+                   help='wall time allowed until the first plant message [s]')
+    p.add_argument('--stall-timeout', type=float, default=15.0, metavar='S',
+                   help='wall time allowed without sim-time progress [s]')
+    p.add_argument('--grace', type=float, default=5.0, metavar='S',
+                   help='wall time a node gets to exit after SIGINT before SIGTERM [s]')
+    return p
+
+
+def _log(msg):
+    print(f'quad-fntsmc launch: {msg}', file=sys.stderr, flush=True)
+
+
+def _finite_or_none(value):
+    """``value`` with every non-finite float (also inside lists/dicts) replaced by None."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    return value
+
+
+def run(cfg, args):
+    """Run the graph for ``cfg``; returns (exit code, result dict)."""
+    from quad_fntsmc import recording
+    warm_numba_cache(cfg)
+    children = [Child(name, node_command(cfg, name, module)) for name, module in NODES]
+    group = ProcessGroup(children, env=child_env(), echo=not args.quiet)
+    monitor = Monitor(cfg, record=bool(args.record))
+    capture = monitor.capture
+    failure = None
+    code = EXIT_OK
+    wall_start = time.monotonic()
+    duration_ns = int(round(cfg.duration_s * 1e9))
+    with _Interrupt() as interrupt:
+        try:
+            group.start()
+            last_sim, last_progress = None, time.monotonic()
+            while True:
+                monitor.spin_for(0.05)
+                now = time.monotonic()
+                if interrupt.signum is not None:
+                    _log(f'{signal.Signals(interrupt.signum).name}: stopping the nodes')
+                    code = EXIT_INTERRUPTED
+                    break
+                dead = group.first_exited()
+                if dead is not None:
+                    failure = dead
+                    code = EXIT_FAILED
+                    break
+                sim = capture.sim_ns
+                if sim is not None and last_sim is None:
+                    _log(f'graph running: first plant message after {now - wall_start:.1f} s')
+                if sim is not None:
+                    t0 = 0 if cfg.lockstep else capture.first_sim_ns
+                    if sim - t0 >= duration_ns:
+                        monitor.spin_for(0.3)  # the last step's wrench/estimates
+                        break
+                    if sim != last_sim:
+                        last_sim, last_progress = sim, now
+                    elif now - last_progress > args.stall_timeout:
+                        failure = f'sim time stalled at {(sim - t0) * 1e-9:.3f} s for ' \
+                                  f'{args.stall_timeout:g} s of wall time'
+                        code = EXIT_FAILED
+                        break
+                elif now - wall_start > args.startup_timeout:
+                    failure = f'no ground_truth/odom from the plant within ' \
+                              f'{args.startup_timeout:g} s'
+                    code = EXIT_FAILED
+                    break
+        finally:
+            if isinstance(failure, Child):
+                _log(f'node {failure.name!r} exited ({describe_exit(failure.returncode)}); '
+                     'stopping the others')
+            elif failure:
+                _log(f'{failure}; stopping the nodes')
+            exit_codes = group.stop(grace_s=args.grace)
+            try:
+                monitor.spin_for(0.05)
+            finally:
+                monitor.close()
+    if isinstance(failure, Child):
+        print(f'--- last output of {failure.name} (pid {failure.pid}, '
+              f'{describe_exit(failure.returncode)}) ---', file=sys.stderr)
+        for line in failure.tail:
+            print(f'  {line}', file=sys.stderr)
+        print('---', file=sys.stderr, flush=True)
+    unclean = [c for c in children if c is not failure and not stopped_cleanly(c.returncode)]
+    for child in unclean:
+        _log(f'node {child.name!r} did not stop cleanly ({describe_exit(child.returncode)})')
+        if code == EXIT_OK:
+            code = EXIT_FAILED
+
+    # figures ----------------------------------------------------------------------------------
+    t0_s = 0.0 if cfg.lockstep or capture.first_sim_ns is None else capture.first_sim_ns * 1e-9
+    log = recording.build_log(capture, t0_s=t0_s, duration_s=cfg.duration_s)
+    metrics = recording.figures(log, cfg.vehicle, metric_start=cfg.metric_start_s,
+                                failed=code != EXIT_OK)
+    sim_time = float(log['t'][-1] + (log['t'][1] - log['t'][0])) if log['t'].size > 1 else 0.0
+    wall = ((capture.last_wall_ns - capture.first_wall_ns) * 1e-9
+            if capture.first_wall_ns is not None else 0.0)
+    result = {'scenario': cfg.scenario, 'controller': cfg.controller}
+    result.update({k: _finite_or_none(v) for k, v in metrics.items()})
+    result['sim_time_s'] = sim_time
+    result['wall_time_s'] = time.monotonic() - wall_start
+    result['real_time_factor'] = (capture.sim_ns - capture.first_sim_ns) * 1e-9 / wall \
+        if wall > 0 else None
+    result['lockstep'] = cfg.lockstep
+    result['samples'] = int(log['t'].size)
+    result['messages'] = capture.counts()
+    result['nodes'] = [{'name': c.name, 'pid': c.pid, 'exit_code': exit_codes.get(c.name)}
+                       for c in children]
+    if isinstance(failure, Child):
+        result['error'] = f'node {failure.name} exited ({describe_exit(failure.returncode)})'
+    elif failure:
+        result['error'] = failure
+    elif code == EXIT_INTERRUPTED:
+        result['error'] = 'interrupted'
+    result['bag'] = None
+    if args.record:
+        stamp = datetime.datetime.now().strftime('%Y%m%d_%H%M%S')
+        path = recording.bag_path(args.record, cfg.scenario, stamp)
+        result['bag'] = str(recording.write_bag(path, capture, cfg.namespace))
+    if args.plot and log['t'].size > 1:
+        title = f'{cfg.scenario or "launch"} - {cfg.controller} (node graph)'
+        try:
+            from quad_fntsmc.plotting import plot_flight
+            plot_flight(log, args.plot, title)
+        except ImportError:
+            recording.plot(log, args.plot, title)
+        result['plot'] = str(args.plot)
+    return code, result
+
+
+def _print_human(result):
+    keys = ('scenario', 'controller', 'rmse_position_m', 'max_position_error_m',
+            'rmse_attitude_rad', 'thrust_tv_n_per_s', 'torque_tv_nm_per_s', 'saturated_fraction',
+            'diverged', 'sim_time_s', 'wall_time_s', 'real_time_factor', 'samples', 'bag', 'plot')
+    for key in keys:
+        if key not in result:
+            continue
+        value = result[key]
+        if isinstance(value, float):
+            value = f'{value:.6g}'
+        print(f'{key:22s} {value}')
+    nodes = ', '.join(f'{n["name"]} (pid {n["pid"]}, {describe_exit(n["exit_code"])})'
+                      for n in result['nodes'])
+    print(f'{"nodes":22s} {nodes}')
+    if result.get('error'):
+        print(f'{"error":22s} {result["error"]}')
+
+
+def main(argv=None):
+    """Entry point of ``quad-fntsmc launch`` (argv without the ``launch`` word)."""
+    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        cfg = resolve_config(args)
+    except QuadFntsmcError as exc:
+        print(f'quad-fntsmc launch: error: {exc}', file=sys.stderr)
+        return EXIT_USAGE
+    code, result = run(cfg, args)
+    if args.json:
+        print(json.dumps(_finite_or_none(result), allow_nan=False), flush=True)
+    else:
+        _print_human(result)
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,327 @@
+"""Watching the node graph from the launcher: raw topic capture, rosbag2 output, figures, plot.
+
+The launcher subscribes with ``raw=True``: a callback only stores the serialized CDR bytes, which
+are written unchanged to the bag (a rosbag2 stores exactly the rmw serialized message) and
+decoded once at the end with the ``rosbags`` type store (``Stores.ROS2_JAZZY``). The figures are
+computed by :func:`quad_fntsmc.core.sim.compute_metrics` on per-control-step arrays joined on the
+``ground_truth/odom`` stamps, so they mean the same as ``quad-fntsmc sim``'s.
+
+Topic names, types and stamps follow ``docs/interfaces.md``.
+"""
+
+import importlib
+import math
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from quad_fntsmc.errors import ConfigError
+
+_STAMP = struct.Struct('<iI')
+_STAMP_BE = struct.Struct('>iI')
+
+
+@dataclass(frozen=True)
+class Stream:
+    """One topic the launcher watches.
+
+    Attributes:
+        key: short name used in :class:`Capture`; topic: name relative to the namespace;
+        msgtype: ROS 2 type name; stamped: the message starts with a ``std_msgs/Header`` whose
+        stamp is sim time (the bag timestamp is then that stamp); metrics: needed for the
+        figures (always subscribed), else only recorded with ``--record``.
+    """
+
+    key: str
+    topic: str
+    msgtype: str
+    stamped: bool = True
+    metrics: bool = True
+
+
+STREAMS = (
+    Stream('ground_truth', 'ground_truth/odom', 'nav_msgs/msg/Odometry'),
+    Stream('reference', 'reference', 'trajectory_msgs/msg/MultiDOFJointTrajectory'),
+    Stream('attitude_setpoint', 'attitude_setpoint', 'trajectory_msgs/msg/MultiDOFJointTrajectory'),
+    Stream('wrench', 'wrench_cmd', 'geometry_msgs/msg/WrenchStamped'),
+    Stream('fhat_position', 'position_controller/rbfnn/estimate', 'geometry_msgs/msg/Vector3Stamped'),
+    Stream('fhat_attitude', 'attitude_controller/rbfnn/estimate', 'geometry_msgs/msg/Vector3Stamped'),
+    Stream('clock', '/clock', 'rosgraph_msgs/msg/Clock', stamped=False, metrics=False),
+    Stream('odom', 'odom', 'nav_msgs/msg/Odometry', metrics=False),
+    Stream('weight_norm_position', 'position_controller/rbfnn/weight_norm', 'std_msgs/msg/Float64',
+           stamped=False, metrics=False),
+    Stream('weight_norm_attitude', 'attitude_controller/rbfnn/weight_norm', 'std_msgs/msg/Float64',
+           stamped=False, metrics=False),
+    # diagnostics are stamped with the wall clock: the bag uses the latest sim time instead
+    Stream('diagnostics', 'diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', stamped=False,
+           metrics=False),
+)
+
+
+def streams(record):
+    """The streams to subscribe: the figures' ones, plus the record-only ones when ``record``."""
+    return tuple(s for s in STREAMS if s.metrics or record)
+
+
+def message_class(msgtype):
+    """The rclpy message class of ``pkg/msg/Name``."""
+    pkg, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def cdr_stamp_ns(data):
+    """The first ``builtin_interfaces/Time`` of a CDR message (a Header's stamp, a Clock) [ns]."""
+    if len(data) < 12:
+        return None
+    sec, nsec = (_STAMP if data[1] == 1 else _STAMP_BE).unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+class Capture:
+    """Raw messages per stream, as ``(bag_timestamp_ns, wall_ns, bytes)``, plus the sim clock.
+
+    ``sim_ns`` follows ``/clock`` and the stamps of ``ground_truth/odom`` (the plant's time).
+    """
+
+    def __init__(self, stream_list):
+        self.streams = {s.key: s for s in stream_list}
+        self.messages = {s.key: [] for s in stream_list}
+        self.sim_ns = None
+        self.first_sim_ns = None
+        self.first_wall_ns = None
+        self.last_wall_ns = None
+        self.bytes = 0
+
+    def add(self, key, data, wall_ns):
+        """Store one message (called from the subscription callback: keep it cheap)."""
+        stream = self.streams[key]
+        stamp = cdr_stamp_ns(data) if (stream.stamped or key == 'clock') else None
+        if key in ('ground_truth', 'clock') and stamp is not None:
+            if self.sim_ns is None or stamp > self.sim_ns:
+                self.sim_ns = stamp
+            if self.first_sim_ns is None:
+                self.first_sim_ns, self.first_wall_ns = stamp, wall_ns
+            self.last_wall_ns = wall_ns
+        if stamp is None:
+            stamp = self.sim_ns if self.sim_ns is not None else 0
+        self.messages[key].append((max(int(stamp), 0), wall_ns, bytes(data)))
+        self.bytes += len(data)
+
+    def counts(self):
+        """Messages received per stream key."""
+        return {k: len(v) for k, v in self.messages.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+def typestore():
+    """The rosbags type store of ROS 2 Jazzy."""
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def bag_path(directory, scenario, stamp):
+    """Where ``--record DIR`` writes: DIR itself if it does not exist, else a new folder inside."""
+    directory = Path(directory)
+    if not directory.exists():
+        return directory
+    if not directory.is_dir():
+        msg = f'--record {directory}: exists and is not a directory'
+        raise ConfigError(msg)
+    base = directory / f'quad_fntsmc_{scenario or "run"}_{stamp}'
+    path, n = base, 1
+    while path.exists():
+        path, n = Path(f'{base}_{n}'), n + 1
+    return path
+
+
+def write_bag(path, capture, namespace):
+    """Write every captured message to a rosbag2 (sqlite3, version 8) at ``path``; return path.
+
+    Topics are the absolute names (``/uav1/ground_truth/odom``); the messages are the CDR bytes
+    as received, in time order per topic.
+    """
+    from rosbags.rosbag2 import Writer
+    store = typestore()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with Writer(path, version=8) as writer:
+        for key, stream in capture.streams.items():
+            msgs = capture.messages[key]
+            if not msgs:
+                continue
+            conn = writer.add_connection(absolute_topic(namespace, stream.topic), stream.msgtype,
+                                         typestore=store)
+            for stamp, _wall, data in msgs:
+                writer.write(conn, stamp, data)
+    return path
+
+
+def absolute_topic(namespace, topic):
+    """``/ns/topic`` for a relative topic, the topic itself when it is absolute."""
+    if topic.startswith('/'):
+        return topic
+    ns = (namespace or '').strip('/')
+    return f'/{ns}/{topic}' if ns else f'/{topic}'
+
+
+def read_bag_counts(path):
+    """``{topic: message count}`` of a rosbag2 (used by the tests and for a quick look)."""
+    from rosbags.rosbag2 import Reader
+    with Reader(path) as reader:
+        return {c.topic: c.msgcount for c in reader.connections}
+
+
+# ---------------------------------------------------------------------------------------------
+def _decode(capture, key, fields):
+    """Decode one stream into ``t`` [s] and the arrays ``fields`` (name -> fn(msg) -> values)."""
+    store = typestore()
+    stream = capture.streams.get(key)
+    msgs = capture.messages.get(key, []) if stream is not None else []
+    t = np.empty(len(msgs))
+    out = {name: [] for name in fields}
+    for i, (stamp, _wall, data) in enumerate(msgs):
+        msg = store.deserialize_cdr(data, stream.msgtype)
+        t[i] = stamp * 1e-9
+        for name, fn in fields.items():
+            out[name].append(fn(msg))
+    order = np.argsort(t, kind='stable')
+    arrays = {name: np.asarray(vals, dtype=float)[order] if vals else None
+              for name, vals in out.items()}
+    return t[order], arrays
+
+
+def _v3(v):
+    return (v.x, v.y, v.z)
+
+
+def _quat(q):
+    return (q.x, q.y, q.z, q.w)
+
+
+def _hold_index(t_src, t):
+    """For each time in ``t`` the index of the latest ``t_src`` sample at or before it (-1: none)."""
+    return np.searchsorted(t_src, t + 1e-9, side='right') - 1
+
+
+def _held(t_src, values, t, width):
+    """Zero-order hold of ``values`` (None: no samples -> NaN) at the times ``t``."""
+    shape = (t.size,) if width == 1 else (t.size, width)
+    if values is None:
+        return np.full(shape, np.nan)
+    idx = _hold_index(t_src, t)
+    out = values[np.clip(idx, 0, None)].astype(float).reshape(shape)
+    out[idx < 0] = np.nan
+    return out
+
+
+def attitude_error(q, qd):
+    """Rotation angle [rad] between the unit quaternions (rows) ``q`` and ``qd``."""
+    dot = np.abs(np.sum(q * qd, axis=1))
+    norm = np.linalg.norm(q, axis=1) * np.linalg.norm(qd, axis=1)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        d = np.where(norm > 0, dot / norm, 1.0)
+    return 2.0 * np.arccos(np.minimum(d, 1.0))
+
+
+def build_log(capture, t0_s=0.0, duration_s=None):
+    """Per-control-step arrays joined on the ``ground_truth/odom`` stamps (sim-log names).
+
+    Every other stream is sampled with a zero-order hold at each true-state stamp (in lockstep
+    the stamps are identical, so this is an exact join). ``t`` is relative to ``t0_s``; samples
+    before the first reference/wrench or at/after ``duration_s`` are dropped.
+    """
+    t_gt, gt = _decode(capture, 'ground_truth', {
+        'position': lambda m: _v3(m.pose.pose.position),
+        'quaternion': lambda m: _quat(m.pose.pose.orientation)})
+    t_ref, ref = _decode(capture, 'reference', {
+        'position': lambda m: _v3(m.points[0].transforms[0].translation)})
+    t_sp, sp = _decode(capture, 'attitude_setpoint', {
+        'quaternion_d': lambda m: _quat(m.points[0].transforms[0].rotation)})
+    t_w, w = _decode(capture, 'wrench', {
+        'thrust': lambda m: m.wrench.force.z, 'torque': lambda m: _v3(m.wrench.torque)})
+    t_fp, fp = _decode(capture, 'fhat_position', {'v': lambda m: _v3(m.vector)})
+    t_fa, fa = _decode(capture, 'fhat_attitude', {'v': lambda m: _v3(m.vector)})
+    _, unique = np.unique(t_gt, return_index=True)  # a re-published step counts once
+    t_gt = t_gt[unique]
+    gt = {k: None if v is None else v[unique] for k, v in gt.items()}
+    log = {'position': _held(t_gt, gt['position'], t_gt, 3),
+           'quaternion': _held(t_gt, gt['quaternion'], t_gt, 4),
+           'position_ref': _held(t_ref, ref['position'], t_gt, 3),
+           'quaternion_d': _held(t_sp, sp['quaternion_d'], t_gt, 4),
+           'thrust': _held(t_w, w['thrust'], t_gt, 1),
+           'torque': _held(t_w, w['torque'], t_gt, 3),
+           'fhat_position': _held(t_fp, fp['v'], t_gt, 3),
+           'fhat_attitude': _held(t_fa, fa['v'], t_gt, 3)}
+    t = t_gt - t0_s
+    keep = np.isfinite(log['position_ref'][:, 0]) & np.isfinite(log['thrust'])
+    if duration_s is not None:
+        keep &= t < duration_s - 1e-9
+    log = {k: v[keep] for k, v in log.items()}
+    log['t'] = t[keep]
+    qd = log['quaternion_d']
+    have_qd = np.isfinite(qd).all(axis=1) if qd.size else np.zeros(0, dtype=bool)
+    log['attitude_error'] = np.where(have_qd, attitude_error(log['quaternion'],
+                                                             np.nan_to_num(qd)), 0.0)
+    return log
+
+
+def mixer_saturation(vehicle, thrust, torque):
+    """Per-sample saturation of the plant's mixer (true vehicle) for the commanded wrenches."""
+    from quad_fntsmc.core import dynamics
+    veh = vehicle.as_array()
+    omega = np.zeros(4)
+    sat = np.zeros(thrust.size, dtype=bool)
+    for i in range(thrust.size):
+        sat[i] = dynamics.mix(veh, float(thrust[i]), np.ascontiguousarray(torque[i]), omega) != 0
+    return sat
+
+
+def figures(log, vehicle, metric_start=5.0, failed=False):
+    """The ``sim`` figures (``core.sim.METRIC_KEYS``) of a joined log; ``failed``: a node died."""
+    from quad_fntsmc.core.sim import DIVERGE_M, compute_metrics
+    if log['t'].size == 0:
+        return {'rmse_position_m': math.nan, 'max_position_error_m': math.nan,
+                'rmse_attitude_rad': math.nan, 'thrust_tv_n_per_s': math.nan,
+                'torque_tv_nm_per_s': math.nan, 'saturated_fraction': math.nan,
+                'diverged': True}
+    log['saturated'] = mixer_saturation(vehicle, log['thrust'], log['torque'])
+    err = np.linalg.norm(log['position'] - log['position_ref'], axis=1)
+    diverged = bool(failed or not np.all(np.isfinite(log['position']))
+                    or np.any(err > DIVERGE_M))
+    return compute_metrics(log['t'], log['position'], log['position_ref'],
+                           log['attitude_error'], log['thrust'], log['torque'],
+                           log['saturated'], metric_start=metric_start, diverged=diverged)
+
+
+def plot(log, path, title=''):
+    """Position vs reference, error norm, thrust and torque over time, as a PNG at ``path``."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    t = log['t']
+    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    for i, (axis, color) in enumerate(zip('xyz', ('C0', 'C1', 'C2'))):
+        axes[0].plot(t, log['position'][:, i], color=color, label=axis)
+        axes[0].plot(t, log['position_ref'][:, i], color=color, ls='--', lw=0.8)
+    axes[0].set_ylabel('position [m]\n(dashed: reference)')
+    axes[0].legend(loc='upper right', ncol=3)
+    axes[1].plot(t, np.linalg.norm(log['position'] - log['position_ref'], axis=1), color='k')
+    axes[1].set_ylabel('|error| [m]')
+    axes[2].plot(t, log['thrust'], color='C3')
+    axes[2].set_ylabel('thrust [N]')
+    for i, axis in enumerate('xyz'):
+        axes[3].plot(t, log['torque'][:, i], lw=0.8, label=axis)
+    axes[3].set_ylabel('torque [N m]')
+    axes[3].set_xlabel('sim time [s]')
+    axes[3].legend(loc='upper right', ncol=3)
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

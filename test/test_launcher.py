@@ -1,0 +1,427 @@
+"""``quad-fntsmc launch``: commands, recording, supervision (a node dies, Ctrl-C), figures, bag.
+
+The graph tests run the real nodes as separate processes in an isolated ROS domain
+(``ROS_DOMAIN_ID`` from the pid, locked; ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) and are
+skipped while a node module does not exist yet. The launch file cannot run here (no ``launch``
+package): it is compiled and its executables are checked against setup.py.
+"""
+
+import ast
+import fcntl
+import json
+import math
+import os
+import py_compile
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from argparse import Namespace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from quad_fntsmc import launcher, recording
+
+REPO = Path(__file__).resolve().parents[1]
+NODE_NAMES = [name for name, _module in launcher.NODES]
+SIM_KEYS = ('scenario', 'controller', 'rmse_position_m', 'max_position_error_m',
+            'rmse_attitude_rad', 'thrust_tv_n_per_s', 'torque_tv_nm_per_s', 'saturated_fraction',
+            'diverged', 'sim_time_s', 'wall_time_s')
+LAUNCH_KEYS = SIM_KEYS + ('real_time_factor', 'nodes', 'bag')
+
+
+def _nodes_written():
+    return all((REPO / 'quad_fntsmc' / 'nodes' / f'{m}.py').exists() for _n, m in launcher.NODES)
+
+
+needs_nodes = pytest.mark.skipif(not _nodes_written(), reason='node modules not written yet')
+
+
+# ---------------------------------------------------------------------------------------------
+# launch file and setup.py
+def _literal_assignment(path, name):
+    tree = ast.parse(Path(path).read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Assign) and any(
+                isinstance(t, ast.Name) and t.id == name for t in node.targets):
+            return ast.literal_eval(node.value)
+    msg = f'{path} has no {name} = ...'
+    raise AssertionError(msg)
+
+
+def test_launch_file_compiles_and_uses_setup_py_executables(tmp_path):
+    launch_file = REPO / 'launch' / 'sim.launch.py'
+    py_compile.compile(str(launch_file), cfile=str(tmp_path / 'sim.launch.pyc'), doraise=True)
+    executables = set(_literal_assignment(launch_file, 'NODES'))
+    entry_points = {spec.split('=')[0].strip()
+                    for spec in _literal_assignment(REPO / 'setup.py', 'NODES')}
+    assert executables == entry_points == set(NODE_NAMES)
+    tree = ast.parse(launch_file.read_text())
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)
+             and getattr(n.func, 'id', None) == 'Node']
+    assert calls, 'the launch file starts no launch_ros Node'
+    for call in calls:
+        kw = {k.arg: k.value for k in call.keywords}
+        assert isinstance(kw['package'], ast.Name) and kw['package'].id == 'PACKAGE'
+        assert {'executable', 'namespace', 'parameters'} <= set(kw)
+    assert _literal_assignment(launch_file, 'PACKAGE') == 'quad_fntsmc'
+    assert "'config'" in launch_file.read_text() and 'quad_fntsmc.yaml' in launch_file.read_text()
+
+
+def test_setup_py_installs_launch_and_config():
+    text = (REPO / 'setup.py').read_text()
+    assert "glob('launch/*.launch.py')" in text
+    assert "glob('config/*.yaml')" in text
+
+
+# ---------------------------------------------------------------------------------------------
+# commands
+def _cfg(**kw):
+    from quad_fntsmc.core.vehicle import VehicleParams
+    base = dict(params_file=Path('/x/quad_fntsmc.yaml'), namespace='/uav1', scenario='hover',
+                controller='pid', duration_s=6.0, lockstep=True, metric_start_s=5.0,
+                vehicle=VehicleParams())
+    base.update(kw)
+    return launcher.RunConfig(**base)
+
+
+def test_node_command_lockstep():
+    argv = launcher.node_command(_cfg(), 'plant', 'plant_node', python='py')
+    assert argv[:4] == ['py', '-m', 'quad_fntsmc.nodes.plant_node', '--ros-args']
+    assert argv[4:8] == ['--params-file', '/x/quad_fntsmc.yaml', '-r', '__ns:=/uav1']
+    params = dict(a.split(':=') for a in argv[9::2])
+    assert params['lockstep'] == 'true' and params['publish_clock'] == 'true'
+    assert params['use_sim_time'] == 'false'  # the plant owns /clock
+    assert params['scenario'] == 'hover'
+    assert float(params['duration_s']) > 6.0
+    traj = dict(a.split(':=') for a in launcher.node_command(_cfg(), 'trajectory', 'm')[9::2])
+    assert traj['use_sim_time'] == 'true' and traj['kind'] == 'scenario'
+    pos = dict(a.split(':=') for a in launcher.node_command(_cfg(), 'position_controller',
+                                                            'm')[9::2])
+    assert pos['controller'] == 'pid' and pos['use_sim_time'] == 'true'
+
+
+def test_node_command_real_time_without_scenario():
+    cfg = _cfg(lockstep=False, scenario=None, namespace='/')
+    for name, module in launcher.NODES:
+        argv = launcher.node_command(cfg, name, module)
+        params = dict(a.split(':=') for a in argv[9::2])
+        assert params['lockstep'] == 'false' and params['use_sim_time'] == 'false'
+        assert 'scenario' not in params and 'kind' not in params
+        assert argv[7] == '__ns:=/'
+    plant = dict(a.split(':=') for a in launcher.node_command(cfg, 'plant', 'm')[9::2])
+    assert plant['publish_clock'] == 'false'
+
+
+@pytest.mark.parametrize('given, expected', [('', '/'), ('/', '/'), ('uav1', '/uav1'),
+                                             ('/uav1/', '/uav1'), ('a/b', '/a/b')])
+def test_normalize_namespace(given, expected):
+    assert launcher.normalize_namespace(given) == expected
+
+
+def test_default_params_file_is_the_packages():
+    if not (REPO / 'config' / 'quad_fntsmc.yaml').exists():
+        pytest.skip('config/quad_fntsmc.yaml not written yet')
+    assert launcher.find_params_file() == (REPO / 'config' / 'quad_fntsmc.yaml').resolve()
+
+
+def test_bad_arguments_exit_2(capsys, tmp_path):
+    params = tmp_path / 'p.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    lockstep: false\n')
+    assert launcher.main(['--scenario', 'no_such_scenario', '--params', str(params)]) == 2
+    assert 'no_such_scenario' in capsys.readouterr().err
+    assert launcher.main(['--params', '/no/such/file.yaml']) == 2
+    assert launcher.main(['--params', str(params)]) == 2  # no scenario, no duration
+    assert '--duration' in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------
+# recording and figures without a graph (synthetic lockstep messages)
+def _synthetic_capture(n=3000, dt=0.002):
+    """A lockstep-like capture: hover at 1 m with a small known offset, serialized with rosbags."""
+    store = recording.typestore()
+    T = store.types
+    Time, Header = T['builtin_interfaces/msg/Time'], T['std_msgs/msg/Header']
+    V3, Q = T['geometry_msgs/msg/Vector3'], T['geometry_msgs/msg/Quaternion']
+    cap = recording.Capture(recording.streams(record=True))
+
+    def header(k):
+        ns = int(round(k * dt * 1e9))
+        return Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id='odom')
+
+    P, Pose, PwC = T['geometry_msgs/msg/Point'], T['geometry_msgs/msg/Pose'], \
+        T['geometry_msgs/msg/PoseWithCovariance']
+    Tw, TwC = T['geometry_msgs/msg/Twist'], T['geometry_msgs/msg/TwistWithCovariance']
+    Odom, Wrench, WS = T['nav_msgs/msg/Odometry'], T['geometry_msgs/msg/Wrench'], \
+        T['geometry_msgs/msg/WrenchStamped']
+    Tf, MDP, MDT = T['geometry_msgs/msg/Transform'], \
+        T['trajectory_msgs/msg/MultiDOFJointTrajectoryPoint'], \
+        T['trajectory_msgs/msg/MultiDOFJointTrajectory']
+    Dur, Clock = T['builtin_interfaces/msg/Duration'], T['rosgraph_msgs/msg/Clock']
+    zero = V3(x=0.0, y=0.0, z=0.0)
+    ident = Q(x=0.0, y=0.0, z=0.0, w=1.0)
+    tilt = Q(x=math.sin(0.005), y=0.0, z=0.0, w=math.cos(0.005))  # 0.01 rad about x
+    cov = np.zeros(36)
+    for k in range(n):
+        h = header(k)
+        ser = store.serialize_cdr
+        cap.add('clock', ser(Clock(clock=h.stamp), 'rosgraph_msgs/msg/Clock'), k)
+        odom = Odom(header=h, child_frame_id='base_link',
+                    pose=PwC(pose=Pose(position=P(x=0.03, y=0.0, z=1.04), orientation=ident),
+                             covariance=cov),
+                    twist=TwC(twist=Tw(linear=zero, angular=zero), covariance=cov))
+        cap.add('ground_truth', ser(odom, 'nav_msgs/msg/Odometry'), k)
+        point = MDP(transforms=[Tf(translation=V3(x=0.0, y=0.0, z=1.0), rotation=ident)],
+                    velocities=[Tw(linear=zero, angular=zero)],
+                    accelerations=[Tw(linear=zero, angular=zero)],
+                    time_from_start=Dur(sec=0, nanosec=0))
+        ref = MDT(header=h, joint_names=['base_link'], points=[point])
+        cap.add('reference', ser(ref, 'trajectory_msgs/msg/MultiDOFJointTrajectory'), k)
+        sp_point = MDP(transforms=[Tf(translation=V3(x=0.0, y=0.0, z=14.7), rotation=tilt)],
+                       velocities=[Tw(linear=zero, angular=zero)],
+                       accelerations=[Tw(linear=zero, angular=zero)],
+                       time_from_start=Dur(sec=0, nanosec=0))
+        sp = MDT(header=h, joint_names=['base_link'], points=[sp_point])
+        cap.add('attitude_setpoint', ser(sp, 'trajectory_msgs/msg/MultiDOFJointTrajectory'), k)
+        thrust = 14.7 + (0.1 if k % 2 else -0.1)  # total variation 0.2 N per step
+        w = WS(header=h, wrench=Wrench(force=V3(x=0.0, y=0.0, z=thrust),
+                                       torque=V3(x=0.01, y=0.0, z=0.0)))
+        cap.add('wrench', ser(w, 'geometry_msgs/msg/WrenchStamped'), k)
+    return cap
+
+
+def test_figures_from_a_capture_match_the_definitions():
+    from quad_fntsmc.core.vehicle import VehicleParams
+    cap = _synthetic_capture()
+    log = recording.build_log(cap, duration_s=6.0)
+    assert log['t'].size == 3000 and log['t'][0] == 0.0
+    fig = recording.figures(log, VehicleParams(), metric_start=5.0)
+    assert fig['rmse_position_m'] == pytest.approx(0.05, rel=1e-9)  # |(0.03, 0, 0.04)|
+    assert fig['max_position_error_m'] == pytest.approx(0.05, rel=1e-9)
+    assert fig['rmse_attitude_rad'] == pytest.approx(0.01, rel=1e-6)
+    assert fig['thrust_tv_n_per_s'] == pytest.approx(0.2 / 0.002, rel=1e-6)
+    assert fig['torque_tv_nm_per_s'] == pytest.approx(0.0, abs=1e-12)
+    assert 0.0 <= fig['saturated_fraction'] <= 1.0
+    assert fig['diverged'] is False
+    short = recording.build_log(cap, duration_s=1.0)
+    assert short['t'].size == 500
+
+
+def test_bag_round_trip(tmp_path):
+    cap = _synthetic_capture(n=50)
+    path = recording.write_bag(tmp_path / 'bag', cap, '/uav1')
+    counts = recording.read_bag_counts(path)
+    assert counts['/uav1/ground_truth/odom'] == 50
+    assert counts['/uav1/wrench_cmd'] == 50
+    assert counts['/clock'] == 50
+    from rosbags.rosbag2 import Reader
+    store = recording.typestore()
+    with Reader(path) as reader:
+        conns = [c for c in reader.connections if c.topic == '/uav1/ground_truth/odom']
+        stamps = []
+        for conn, stamp, data in reader.messages(connections=conns):
+            msg = store.deserialize_cdr(data, conn.msgtype)
+            assert msg.pose.pose.position.z == pytest.approx(1.04)
+            assert stamp == msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            stamps.append(stamp)
+    assert stamps == sorted(stamps) and stamps[1] - stamps[0] == 2_000_000
+
+
+def test_bag_path_never_overwrites(tmp_path):
+    assert recording.bag_path(tmp_path / 'new', 'hover', 's') == tmp_path / 'new'
+    inside = recording.bag_path(tmp_path, 'hover', 's')
+    assert inside.parent == tmp_path and 'hover' in inside.name
+    inside.mkdir()
+    assert recording.bag_path(tmp_path, 'hover', 's') != inside
+
+
+# ---------------------------------------------------------------------------------------------
+# the real graph
+def _lock_domain_id(lock_dir):
+    start = os.getpid() % 100
+    for k in range(100):
+        domain = (start + k) % 100 + 1
+        handle = open(Path(lock_dir) / f'quad_fntsmc-ros-domain-{domain}.lock', 'w')
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        return domain, handle
+    msg = 'no free ROS domain id in 1..100'
+    raise RuntimeError(msg)
+
+
+@pytest.fixture(scope='module')
+def ros_env(tmp_path_factory):
+    domain, lock = _lock_domain_id(tmp_path_factory.getbasetemp().parent)
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1', PYTHONPATH=os.pathsep.join(
+                   [str(REPO)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep)
+                                  if p]))
+    yield env
+    lock.close()
+
+
+class LauncherProcess:
+    """``python -m quad_fntsmc.launcher ARGS`` with its stderr collected line by line."""
+
+    def __init__(self, args, env, cwd):
+        self.proc = subprocess.Popen([sys.executable, '-m', 'quad_fntsmc.launcher', *args],
+                                     env=env, cwd=cwd, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
+        self.lines = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self):
+        for line in self.proc.stderr:
+            self.lines.append(line.rstrip('\n'))
+
+    def wait_for(self, pattern, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(re.search(pattern, line) for line in self.lines):
+                return True
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        return any(re.search(pattern, line) for line in self.lines)
+
+    def stderr(self):
+        return '\n'.join(self.lines[-80:])
+
+    def finish(self, timeout):
+        try:
+            out, _ = self.proc.communicate(timeout=timeout)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait()
+        self._reader.join(timeout=2)
+        return out
+
+
+def _child_pids(pid):
+    """Pids whose parent is ``pid`` (scan of /proc)."""
+    out = []
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / 'stat').read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(')') + 2:].split()
+        if int(fields[1]) == pid:
+            out.append(int(entry.name))
+    return out
+
+
+def _cmdline(pid):
+    try:
+        return (Path('/proc') / str(pid) / 'cmdline').read_bytes().replace(b'\0', b' ').decode()
+    except OSError:
+        return ''
+
+
+def _gone(pid):
+    try:
+        state = (Path('/proc') / str(pid) / 'stat').read_text().split(')')[-1].split()[0]
+    except OSError:
+        return True
+    return state in ('Z', 'X')
+
+
+def _node_children(launcher_pid):
+    return {name: pid for pid in _child_pids(launcher_pid) for name, module in launcher.NODES
+            if f'quad_fntsmc.nodes.{module}' in _cmdline(pid)}
+
+
+@needs_nodes
+def test_lockstep_hover_json_record_and_plot(ros_env, tmp_path):
+    bag = tmp_path / 'bag'
+    png = tmp_path / 'hover.png'
+    run = LauncherProcess(['--scenario', 'hover', '--lockstep', '--duration', '6', '--json',
+                           '--record', str(bag), '--plot', str(png), '--quiet'],
+                          ros_env, tmp_path)
+    out = run.finish(timeout=120)
+    assert run.proc.returncode == 0, run.stderr()
+    lines = [line for line in out.splitlines() if line.strip()]
+    assert len(lines) == 1, out
+    result = json.loads(lines[0])
+    for key in LAUNCH_KEYS:
+        assert key in result, key
+    assert result['scenario'] == 'hover'
+    for key in SIM_KEYS[2:8] + ('sim_time_s', 'wall_time_s', 'real_time_factor'):
+        assert isinstance(result[key], float) and math.isfinite(result[key]), (key, result)
+    assert result['diverged'] is False
+    assert result['sim_time_s'] == pytest.approx(6.0, abs=0.01)
+    assert result['rmse_position_m'] < 0.5  # hover at 1 m: settled by t = 5 s
+    assert {n['name'] for n in result['nodes']} == set(NODE_NAMES)
+    assert all(launcher.stopped_cleanly(n['exit_code']) for n in result['nodes']), result
+    assert png.is_file() and png.stat().st_size > 10_000
+    assert result['bag'] == str(bag)
+    counts = recording.read_bag_counts(bag)
+    for topic in ('/ground_truth/odom', '/odom', '/reference', '/attitude_setpoint',
+                  '/wrench_cmd', '/clock', '/position_controller/rbfnn/estimate',
+                  '/attitude_controller/rbfnn/estimate'):
+        assert counts.get(topic, 0) > 0, (topic, counts)
+    assert counts['/ground_truth/odom'] >= 6.0 * 500 * 0.99  # lockstep: every step received
+
+
+@needs_nodes
+def test_a_dead_node_stops_the_graph(ros_env, tmp_path):
+    run = LauncherProcess(['--scenario', 'hover', '--lockstep', '--duration', '600'],
+                          ros_env, tmp_path)
+    try:
+        assert run.wait_for('graph running', timeout=90), run.stderr()
+        children = _node_children(run.proc.pid)
+        assert set(children) == set(NODE_NAMES), children
+        os.kill(children['position_controller'], signal.SIGKILL)
+        run.finish(timeout=30)
+    finally:
+        if run.proc.poll() is None:
+            run.proc.kill()
+    assert run.proc.returncode == launcher.EXIT_FAILED, run.stderr()
+    err = run.stderr()
+    assert "node 'position_controller' exited (signal SIGKILL)" in err
+    assert '--- last output of position_controller' in err
+    for name, pid in children.items():
+        assert _gone(pid), f'{name} (pid {pid}) still running'
+
+
+@needs_nodes
+def test_ctrl_c_stops_every_node(ros_env, tmp_path):
+    run = LauncherProcess(['--scenario', 'helix', '--duration', '600'], ros_env, tmp_path)
+    try:
+        assert run.wait_for('graph running', timeout=90), run.stderr()
+        children = _node_children(run.proc.pid)
+        assert set(children) == set(NODE_NAMES), children
+        time.sleep(1.0)
+        run.proc.send_signal(signal.SIGINT)
+        out = run.finish(timeout=30)
+    finally:
+        if run.proc.poll() is None:
+            run.proc.kill()
+    assert run.proc.returncode == launcher.EXIT_INTERRUPTED, run.stderr()
+    assert 'SIGINT: stopping the nodes' in run.stderr()
+    assert 'rmse_position_m' in out  # figures of the part that ran
+    for name, pid in children.items():
+        assert _gone(pid), f'{name} (pid {pid}) still running'
+    assert 'did not stop cleanly' not in run.stderr()
+
+
+def test_parser_accepts_the_documented_options():
+    args = launcher.build_parser().parse_args(
+        ['--params', 'f.yaml', '--namespace', 'uav1', '--scenario', 'helix', '--duration', '6',
+         '--lockstep', '--record', 'd', '--json', '--plot', 'p.png', '--controller', 'pid'])
+    assert isinstance(args, Namespace)
+    assert (args.params, args.namespace, args.scenario, args.duration, args.lockstep,
+            args.record, args.json, args.plot, args.controller) == (
+        'f.yaml', 'uav1', 'helix', 6.0, True, 'd', True, 'p.png', 'pid')
