@@ -128,12 +128,10 @@ def simulate_one(kind, x, veh, dist, noise, seed, pos_params, pos_mem, att_param
     pinfo = np.zeros(L.PINFO_SIZE)
     out = np.zeros(L.OUT_SIZE)
     omega = np.zeros(4)
-    xn = np.empty(L.STATE_SIZE)
+    work = np.empty(dynamics.WORK_SIZE)
     dt_ctrl = dt_phys * ctrl_every
     dt_pos = dt_ctrl * pos_every
     do_log = log.shape[0] > 0
-    for i in range(L.STATE_SIZE):
-        xn[i] = x[i]
     for k in range(n_ctrl):
         t = k * dt_ctrl
         ref = ref_table[k]
@@ -197,9 +195,7 @@ def simulate_one(kind, x, veh, dist, noise, seed, pos_params, pos_mem, att_param
             acc[A_T_END] = t
             return k + 1
         for s in range(ctrl_every):
-            dynamics.rk4_step(t + s * dt_phys, dt_phys, x, veh, omega, dist, xn)
-            for i in range(L.STATE_SIZE):
-                x[i] = xn[i]
+            dynamics.rk4_step_work(t + s * dt_phys, dt_phys, x, veh, omega, dist, x, work)
     acc[A_T_END] = n_ctrl * dt_ctrl
     return n_ctrl
 
@@ -345,11 +341,9 @@ def run(scenario, controller='fntsmc_rbfnn', gains=None, log=True, seed=None):
 
 # ---------------------------------------------------------------------------------------------
 @numba.njit(**JIT)
-def _advance(x, veh, omega, dist, t, dt, n, xn):
+def _advance(x, veh, omega, dist, t, dt, n, work):
     for s in range(n):
-        dynamics.rk4_step(t + s * dt, dt, x, veh, omega, dist, xn)
-        for i in range(x.shape[0]):
-            x[i] = xn[i]
+        dynamics.rk4_step_work(t + s * dt, dt, x, veh, omega, dist, x, work)
 
 
 class Plant:
@@ -375,7 +369,7 @@ class Plant:
         self._dist = self.disturbance.as_array()
         self._noise = self.noise.as_array()
         self._omega = np.zeros(4)
-        self._xn = np.zeros(L.STATE_SIZE)
+        self._work = np.zeros(dynamics.WORK_SIZE)
         self._meas = np.zeros(L.MEAS_SIZE)
         self.reset(initial_state)
 
@@ -396,7 +390,7 @@ class Plant:
             raise ConfigError(msg)
         n = max(int(round(duration / self.dt)), 1)
         sat = dynamics.mix(self._veh, thrust, torque, self._omega)
-        _advance(self.x, self._veh, self._omega, self._dist, self.t, self.dt, n, self._xn)
+        _advance(self.x, self._veh, self._omega, self._dist, self.t, self.dt, n, self._work)
         self.t += n * self.dt
         self.steps += 1
         self.saturated = sat != 0
@@ -411,3 +405,64 @@ class Plant:
         """The measured (noisy) state (State)."""
         measure(self.x, self._noise, self.seed, self.steps, self._meas)
         return State.from_array(self._meas)
+
+
+def _per_run(value, n, name):
+    """Broadcast a single value (or a list of n values) to a list of n values."""
+    if isinstance(value, (list, tuple)):
+        if len(value) != n:
+            msg = f'run_batch: {name} has {len(value)} entries for {n} runs'
+            raise ConfigError(msg)
+        return list(value)
+    return [value] * n
+
+
+def run_batch(scenario, controller='fntsmc_rbfnn', n=None, vehicles=None,
+              controller_vehicles=None, disturbances=None, seeds=None, gains=None):
+    """Fly ``n`` copies of ``scenario`` at once, each with its own parameters; figures only.
+
+    Each of ``vehicles`` (true plant), ``controller_vehicles`` (nominal model), ``disturbances``,
+    ``seeds`` and ``gains`` is one value for every run or a list with one entry per run (default:
+    the scenario's). Runs use the same compiled per-vehicle kernel as :func:`run` in parallel
+    threads, so row i equals ``run`` of the same settings to rounding (tested to 1e-9).
+
+    Returns:
+        (metrics, wall_time_s): a list of n figure dicts (``METRIC_KEYS`` + ``sim_time_s``) and
+        the wall-clock time of the batched integration.
+    """
+    if n is None:
+        n = next((len(v) for v in (vehicles, controller_vehicles, disturbances, seeds, gains)
+                  if isinstance(v, (list, tuple))), 1)
+    veh = _per_run(vehicles if vehicles is not None else scenario.vehicle, n, 'vehicles')
+    cveh = _per_run(controller_vehicles if controller_vehicles is not None
+                    else scenario.controller_vehicle, n, 'controller_vehicles')
+    dist = _per_run(disturbances if disturbances is not None else scenario.disturbance, n,
+                    'disturbances')
+    seed = _per_run(seeds if seeds is not None else scenario.seed, n, 'seeds')
+    gain = _per_run(gains, n, 'gains')
+    ctrl_every, pos_every = _rates(scenario.physics_rate_hz, scenario.control_rate_hz,
+                                   scenario.position_rate_hz)
+    dt_phys = 1.0 / scenario.physics_rate_hz
+    dt_ctrl = dt_phys * ctrl_every
+    n_ctrl = int(round(scenario.duration / dt_ctrl))
+    ref_table = np.ascontiguousarray(scenario.trajectory.sample(np.arange(n_ctrl) * dt_ctrl))
+    ctrls = [make_controller(controller, cveh[i], gain[i], scenario.control_rate_hz,
+                             scenario.position_rate_hz) for i in range(n)]
+    x = np.stack([initial_state_array(scenario.initial_state, v) for v in veh])
+    acc = np.zeros((n, ACC_SIZE))
+    wall = time.perf_counter()
+    simulate_batch(KIND[controller], x, np.stack([v.as_array() for v in veh]),
+                   np.stack([d.as_array() for d in dist]),
+                   np.tile(scenario.noise.as_array(), (n, 1)), np.asarray(seed, dtype=np.int64),
+                   np.stack([c.position.params for c in ctrls]),
+                   np.stack([c.position.mem for c in ctrls]),
+                   np.stack([c.attitude.params for c in ctrls]),
+                   np.stack([c.attitude.mem for c in ctrls]),
+                   ref_table, dt_phys, ctrl_every, pos_every, scenario.metric_start, acc)
+    wall = time.perf_counter() - wall
+    out = []
+    for i in range(n):
+        m = figures_from_acc(acc[i], dt_ctrl)
+        m['sim_time_s'] = float(acc[i, A_T_END])
+        out.append(m)
+    return out, wall
