@@ -14,8 +14,8 @@ with the *derived* coefficients (algorithm.md 2.3, value and slope match at e = 
 ``e |e|`` theta is odd and C1 at both +sigma and -sigma (theta'' jumps there).
 
 Implementation choice (algorithm.md 2.4, [PROPOSED]): the exact test ``s_bar == 0`` of eq. (9) is
-dropped - it is never exactly true in floating point - and the branch is selected on ``|e| >= sigma``
-only. Consequence: inside the sigma-band the sliding dynamics are exponential (rate >= beta
+dropped - it is never exactly true in floating point - and the branch is selected on
+``|e| >= sigma`` only. Consequence: inside the sigma-band the sliding dynamics are exponential (rate >= beta
 sigma^(alpha-1)) instead of exactly finite-time, i.e. "practical" finite time. The singular factor
 ``|e|^(alpha-1)`` is evaluated only for ``|e| >= sigma > 0`` (P3), so theta' is bounded by
 ``(2 - alpha) sigma^(alpha - 1)`` and finite for every finite e (including 0, denormals, 1e300).

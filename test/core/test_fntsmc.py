@@ -220,7 +220,8 @@ def test_first_call_initialises_filter_to_input_and_yaw_wraps():
 
 
 @pytest.mark.parametrize('half,group,gain,value,text', [
-    ('position', 'fntsmc', 'alpha', 1.0, 'fntsmc.alpha: 1 is outside the allowed value range (0.5, 1)'),
+    ('position', 'fntsmc', 'alpha', 1.0,
+     'fntsmc.alpha: 1 is outside the allowed value range (0.5, 1)'),
     ('position', 'fntsmc', 'alpha', 0.5, 'fntsmc.alpha'),
     ('attitude', 'fntsmc', 'beta', -1.0, 'fntsmc.beta: -1'),
     ('position', 'fntsmc', 'sigma', math.nan, 'fntsmc.sigma: nan'),
