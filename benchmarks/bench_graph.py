@@ -1,0 +1,270 @@
+#!/usr/bin/env python3
+"""Timing of the four-node graph: loop rates and latency in real time, real-time factor in lockstep.
+
+Not a test: prints a table. Runs the real nodes as separate processes (the launcher's commands)
+with an in-process rclpy probe on raw subscriptions (the stamps are read from the CDR bytes).
+
+Real time (``lockstep: false``, every node on the wall clock):
+  - attitude loop rate = arrival rate of ``wrench_cmd`` (target 500 Hz, within 1 %?);
+  - position loop rate = arrival rate of ``attitude_setpoint`` (target 100 Hz, within 1 %?);
+  - odometry-to-wrench latency = arrival time of the first ``wrench_cmd`` carrying an odometry
+    stamp minus that stamp (the attitude node stamps its output with the odom it used), p50/p99
+    (target p99 <= 2 ms); also the rates the nodes report in ``diagnostics``.
+Lockstep (``lockstep: true``, 1 kHz physics): real-time factor = sim time / wall time of
+  ``/clock``, with only a ``/clock`` probe, and of a full ``quad-fntsmc launch --lockstep``
+  (whose monitor also captures every stream), target >= 3x.
+
+Usage: ``python benchmarks/bench_graph.py [--rt-seconds 10] [--lockstep-seconds 20]``.
+The ROS domain defaults to one derived from the pid with LOCALHOST discovery (set
+``ROS_DOMAIN_ID`` to choose).
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from quad_fntsmc import launcher, recording  # noqa: E402
+
+ATTITUDE_HZ = 500.0
+POSITION_HZ = 100.0
+LATENCY_P99_TARGET_MS = 2.0
+RTF_TARGET = 3.0
+
+
+def _isolate_domain():
+    os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+class Probe:
+    """Raw subscriptions recording (arrival ns, stamp ns) per topic; diagnostics decoded."""
+
+    def __init__(self, topics, namespace='/', diagnostics=False):
+        import rclpy
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('bench_probe', namespace=namespace, context=self.context,
+                                      enable_rosout=False)
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.samples = {topic: [] for topic in topics}
+        for topic, msgtype in topics.items():
+            self.node.create_subscription(
+                recording.message_class(msgtype), topic,
+                lambda data, k=topic: self.samples[k].append(
+                    (time.time_ns(), recording.cdr_stamp_ns(data))), qos, raw=True)
+        self.diag = {}
+        if diagnostics:
+            from diagnostic_msgs.msg import DiagnosticArray
+            self.node.create_subscription(DiagnosticArray, 'diagnostics', self._on_diag, 10)
+        try:
+            from rclpy.experimental import EventsExecutor
+            self.executor = EventsExecutor(context=self.context)
+        except ImportError:
+            from rclpy.executors import SingleThreadedExecutor
+            self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def _on_diag(self, msg):
+        for status in msg.status:
+            self.diag[status.name] = {kv.key: kv.value for kv in status.values}
+
+    def spin_for(self, seconds):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def clear(self):
+        for v in self.samples.values():
+            v.clear()
+
+    def close(self):
+        import rclpy
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def _start_graph(cfg):
+    launcher.warm_numba_cache(cfg)
+    children = [launcher.Child(name, launcher.node_command(cfg, name, module))
+                for name, module in launcher.NODES]
+    group = launcher.ProcessGroup(children, env=launcher.child_env(), echo=False)
+    group.start()
+    return group
+
+
+def _wait_running(probe, topic, group, timeout=120.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        probe.spin_for(0.1)
+        dead = group.first_exited()
+        if dead is not None:
+            tail = '\n'.join(dead.tail)
+            msg = f'{dead.name} exited ({launcher.describe_exit(dead.returncode)}):\n{tail}'
+            raise RuntimeError(msg)
+        if len(probe.samples[topic]) > 50:
+            return
+    msg = f'no {topic} within {timeout:g} s'
+    raise RuntimeError(msg)
+
+
+def _rate(samples):
+    arr = np.array([s[0] for s in samples], dtype=np.int64)
+    if arr.size < 2:
+        return float('nan'), float('nan')
+    gaps = np.diff(arr) * 1e-9
+    return (arr.size - 1) / ((arr[-1] - arr[0]) * 1e-9), float(np.percentile(gaps, 99) * 1e3)
+
+
+def bench_real_time(args):
+    """Real-time graph: achieved loop rates and odom-to-wrench latency."""
+    cfg = _config(args, lockstep=False)
+    topics = {'odom': 'nav_msgs/msg/Odometry', 'wrench_cmd': 'geometry_msgs/msg/WrenchStamped',
+              'attitude_setpoint': 'trajectory_msgs/msg/MultiDOFJointTrajectory'}
+    probe = Probe(topics, diagnostics=True)
+    group = _start_graph(cfg)
+    try:
+        _wait_running(probe, 'wrench_cmd', group)
+        probe.spin_for(args.settle_seconds)
+        probe.clear()
+        probe.spin_for(args.rt_seconds)
+        if group.first_exited() is not None:
+            dead = group.first_exited()
+            msg = f'{dead.name} died during the real-time run:\n' + '\n'.join(dead.tail)
+            raise RuntimeError(msg)
+    finally:
+        group.stop()
+        probe.close()
+    att_rate, att_gap99 = _rate(probe.samples['wrench_cmd'])
+    pos_rate, pos_gap99 = _rate(probe.samples['attitude_setpoint'])
+    odom_rate, _ = _rate(probe.samples['odom'])
+    first = {}
+    for arrival, stamp in probe.samples['wrench_cmd']:
+        first.setdefault(stamp, arrival)
+    odom_stamps = {s for _a, s in probe.samples['odom']}
+    lat = np.array([(a - s) * 1e-6 for s, a in first.items() if s in odom_stamps])
+    answered = lat.size / max(len(odom_stamps), 1)
+    diag_rates = {name.strip('/'): values.get('loop_rate_hz')
+                  for name, values in probe.diag.items()}
+    return {
+        'attitude_rate_hz': att_rate, 'attitude_gap_p99_ms': att_gap99,
+        'position_rate_hz': pos_rate, 'position_gap_p99_ms': pos_gap99,
+        'odom_rate_hz': odom_rate,
+        'latency_p50_ms': float(np.percentile(lat, 50)) if lat.size else float('nan'),
+        'latency_p99_ms': float(np.percentile(lat, 99)) if lat.size else float('nan'),
+        'latency_max_ms': float(lat.max()) if lat.size else float('nan'),
+        'odom_answered_fraction': answered, 'diagnostics_loop_rate_hz': diag_rates,
+    }
+
+
+def bench_lockstep_clock_only(args):
+    """Lockstep graph with a /clock-only probe: sim time per wall time."""
+    cfg = _config(args, lockstep=True)
+    probe = Probe({'/clock': 'rosgraph_msgs/msg/Clock'})
+    group = _start_graph(cfg)
+    try:
+        _wait_running(probe, '/clock', group)
+        probe.clear()
+        probe.spin_for(args.lockstep_seconds)
+    finally:
+        group.stop()
+        probe.close()
+    s = probe.samples['/clock']
+    wall = (s[-1][0] - s[0][0]) * 1e-9
+    sim = (s[-1][1] - s[0][1]) * 1e-9
+    return {'rtf': sim / wall if wall > 0 else float('nan'), 'sim_s': sim, 'wall_s': wall}
+
+
+def bench_lockstep_launch(args):
+    """A full ``quad-fntsmc launch --lockstep --json`` (monitor captures every stream)."""
+    cmd = [sys.executable, '-m', 'quad_fntsmc.launcher', '--scenario', args.scenario,
+           '--controller', args.controller, '--lockstep', '--json', '--quiet',
+           '--duration', str(args.lockstep_sim_seconds)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
+                          env=launcher.child_env())
+    if proc.returncode != 0:
+        msg = f'launch failed ({proc.returncode}):\n{proc.stderr[-3000:]}'
+        raise RuntimeError(msg)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _config(args, lockstep):
+    ns = argparse.Namespace(params=args.params, namespace='/', scenario=args.scenario,
+                            controller=args.controller, duration=1e6, lockstep=lockstep)
+    return launcher.resolve_config(ns)
+
+
+def _row(name, value, target, ok):
+    verdict = '' if ok is None else ('yes' if ok else 'NO')
+    print(f'| {name:38s} | {value:>14s} | {target:>12s} | {verdict:>4s} |')
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument('--scenario', default='helix')
+    p.add_argument('--controller', default='fntsmc_rbfnn')
+    p.add_argument('--params', default=None)
+    p.add_argument('--rt-seconds', type=float, default=10.0, help='real-time measuring window')
+    p.add_argument('--settle-seconds', type=float, default=2.0)
+    p.add_argument('--lockstep-seconds', type=float, default=15.0,
+                   help='wall time of the /clock-only lockstep run')
+    p.add_argument('--lockstep-sim-seconds', type=float, default=30.0,
+                   help='sim time of the full launch run')
+    p.add_argument('--skip', action='append', default=[], choices=['rt', 'clock', 'launch'])
+    p.add_argument('--json', action='store_true')
+    args = p.parse_args(argv)
+    _isolate_domain()
+    results = {'cpus': os.cpu_count(), 'domain': os.environ['ROS_DOMAIN_ID']}
+    if 'rt' not in args.skip:
+        results['real_time'] = bench_real_time(args)
+    if 'clock' not in args.skip:
+        results['lockstep_clock_probe'] = bench_lockstep_clock_only(args)
+    if 'launch' not in args.skip:
+        results['lockstep_launch'] = bench_lockstep_launch(args)
+    if args.json:
+        print(json.dumps(results, default=str))
+        return 0
+    print(f'\nnode graph timing ({args.scenario}, {args.controller}; {os.cpu_count()} CPUs)')
+    print(f'| {"figure":38s} | {"value":>14s} | {"target":>12s} | {"met":>4s} |')
+    print(f'|{"-" * 40}|{"-" * 16}|{"-" * 14}|{"-" * 6}|')
+    rt = results.get('real_time')
+    if rt:
+        for key, target, label in (('attitude_rate_hz', ATTITUDE_HZ, 'attitude loop rate [Hz]'),
+                                   ('position_rate_hz', POSITION_HZ, 'position loop rate [Hz]')):
+            v = rt[key]
+            _row(label, f'{v:.2f}', f'{target:g} +-1%', abs(v - target) <= 0.01 * target)
+        _row('attitude loop gap p99 [ms]', f'{rt["attitude_gap_p99_ms"]:.2f}', '', None)
+        _row('position loop gap p99 [ms]', f'{rt["position_gap_p99_ms"]:.2f}', '', None)
+        _row('plant odom rate [Hz]', f'{rt["odom_rate_hz"]:.2f}', '500', None)
+        _row('odom -> wrench latency p50 [ms]', f'{rt["latency_p50_ms"]:.3f}', '', None)
+        _row('odom -> wrench latency p99 [ms]', f'{rt["latency_p99_ms"]:.3f}',
+             f'<= {LATENCY_P99_TARGET_MS:g}', rt['latency_p99_ms'] <= LATENCY_P99_TARGET_MS)
+        _row('odom -> wrench latency max [ms]', f'{rt["latency_max_ms"]:.3f}', '', None)
+        _row('odom messages answered by a wrench', f'{rt["odom_answered_fraction"]:.3f}', '',
+             None)
+        for name, rate in sorted(rt['diagnostics_loop_rate_hz'].items()):
+            _row(f'diagnostics loop_rate_hz {name}'[:38], str(rate), '', None)
+    ck = results.get('lockstep_clock_probe')
+    if ck:
+        _row('lockstep RTF, /clock probe only', f'{ck["rtf"]:.2f}x', f'>= {RTF_TARGET:g}x',
+             ck['rtf'] >= RTF_TARGET)
+    ln = results.get('lockstep_launch')
+    if ln:
+        _row('lockstep RTF, quad-fntsmc launch', f'{ln["real_time_factor"]:.2f}x',
+             f'>= {RTF_TARGET:g}x', ln['real_time_factor'] >= RTF_TARGET)
+        _row('  launch rmse_position_m', f'{ln["rmse_position_m"]:.4f}', '', None)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
