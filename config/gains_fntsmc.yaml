@@ -49,6 +49,6 @@ attitude:
   command_filter:
     omega_n: 40.0                # [rad/s] Theta_d filter natural frequency [5.2]
     zeta: 0.9                    # [-] [5.2]
-    ff_scale: 1.0                # [-] Theta_d_ddot feed-forward scale, P5 (0 under heavy noise) [5.2]
+    ff_scale: 0.25               # [-] Theta_d_ddot feed-forward scale, P5 [tuned: 1.0 doubles torque TV under helix_noise sensor noise (560 vs 238 N m/s), position RMSE unchanged]
   limits:
     torque: [1.0, 1.0, 1.0]      # [-] of VehicleParams.torque_max() per axis [PROPOSED]

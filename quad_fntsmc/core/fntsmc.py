@@ -40,7 +40,7 @@ from quad_fntsmc.core import layout as L
 from quad_fntsmc.core import rbf
 from quad_fntsmc.core.gains import GainGroup, GainSpec
 from quad_fntsmc.core.manifold import kappa, theta_k, theta_prime_k
-from quad_fntsmc.core.mathutil import JIT, sig
+from quad_fntsmc.core.mathutil import JIT, sig, wrap_pi
 from quad_fntsmc.core.setpoint import acceleration_to_attsp, limit_acceleration
 from quad_fntsmc.errors import ConfigError
 
@@ -134,13 +134,6 @@ def _learn(i, e, e_dot, s, dt, params, mem, woff):
     w = rbf.update(e, e_dot, s, dt, params[R_C1 + i], params[R_C2 + i], n, params[R_B],
                    params[R_GAM + i], params[R_SIGW + i], params[R_WMAX + i], mem, woff)
     return w * w
-
-
-@numba.njit(**JIT)
-def wrap_pi(a):
-    """Wrap a finite angle [rad] to (-pi, pi] (local: mathutil.wrap_pi uses math.fmod, which
-    numba 0.68 does not support in nopython mode)."""
-    return a - 2.0 * math.pi * math.ceil((a - math.pi) / (2.0 * math.pi))
 
 
 @numba.njit(**JIT)

@@ -34,11 +34,8 @@ def clamp(x, lo, hi):
 
 @numba.njit(**JIT)
 def wrap_pi(a):
-    """Wrap an angle [rad] to (-pi, pi]."""
-    a = math.fmod(a + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
+    """Wrap a finite angle [rad] to (-pi, pi]."""
+    return a - 2.0 * math.pi * math.ceil((a - math.pi) / (2.0 * math.pi))
 
 
 @numba.njit(**JIT)
