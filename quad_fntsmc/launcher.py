@@ -26,9 +26,11 @@ import datetime
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -216,6 +218,7 @@ class RunConfig:
     lockstep: bool
     metric_start_s: float
     vehicle: object  # core.vehicle.VehicleParams of the plant (mixer saturation figure)
+    trajectory_kind: Optional[str] = None  # the scenario's (overrides a kind in the params file)
 
 
 def normalize_namespace(ns):
@@ -283,7 +286,8 @@ def resolve_config(args):
         params_file=params_file, namespace=normalize_namespace(args.namespace),
         scenario=scenario_name, controller=controller, duration_s=float(duration),
         lockstep=lockstep, metric_start_s=scenario.metric_start if scenario else 5.0,
-        vehicle=scenario.vehicle if scenario else VehicleParams())
+        vehicle=scenario.vehicle if scenario else VehicleParams(),
+        trajectory_kind=scenario.trajectory_kind if scenario else None)
 
 
 def _fmt(value):
@@ -299,8 +303,8 @@ def node_parameters(cfg, node):
     p = {'lockstep': cfg.lockstep, 'use_sim_time': cfg.lockstep and node != 'plant'}
     if cfg.scenario:
         p['scenario'] = cfg.scenario
-    if node == 'trajectory' and cfg.scenario:
-        p['kind'] = 'scenario'
+    if node == 'trajectory' and cfg.trajectory_kind:
+        p['kind'] = cfg.trajectory_kind  # a `kind` in the params file must not win
     if node in ('position_controller', 'attitude_controller'):
         p['controller'] = cfg.controller
     if node == 'plant':
@@ -310,10 +314,27 @@ def node_parameters(cfg, node):
     return p
 
 
-def node_command(cfg, node, module, python=None):
-    """argv of one node process."""
+def write_overrides(cfg, directory):
+    """A params file with every node's launch overrides; returns its path.
+
+    Needed because rcl applies ``-p`` values as ``/**`` parameters, which a node-specific entry
+    of the main params file (``/**/plant: publish_clock: true``) overrides. This file comes after
+    the main one with ``/**/<node>`` entries, so its values win.
+    """
+    import yaml
+    data = {f'/**/{node}': {'ros__parameters': node_parameters(cfg, node)} for node, _m in NODES}
+    path = Path(directory) / 'launch_overrides.yaml'
+    path.write_text('# written by quad-fntsmc launch\n' + yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def node_command(cfg, node, module, python=None, overrides_file=None):
+    """argv of one node process (the ``-p`` overrides are repeated in ``overrides_file``)."""
     argv = [python or sys.executable, '-m', f'quad_fntsmc.nodes.{module}', '--ros-args',
-            '--params-file', str(cfg.params_file), '-r', f'__ns:={cfg.namespace}']
+            '--params-file', str(cfg.params_file)]
+    if overrides_file is not None:
+        argv += ['--params-file', str(overrides_file)]
+    argv += ['-r', f'__ns:={cfg.namespace}']
     for key, value in node_parameters(cfg, node).items():
         argv += ['-p', f'{key}:={_fmt(value)}']
     return argv
@@ -475,9 +496,18 @@ def _finite_or_none(value):
 
 def run(cfg, args):
     """Run the graph for ``cfg``; returns (exit code, result dict)."""
-    from quad_fntsmc import recording
     warm_numba_cache(cfg)
-    children = [Child(name, node_command(cfg, name, module)) for name, module in NODES]
+    scratch = tempfile.mkdtemp(prefix='quad_fntsmc_launch_')
+    try:
+        return _run(cfg, args, write_overrides(cfg, scratch))
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _run(cfg, args, overrides_file):
+    from quad_fntsmc import recording
+    children = [Child(name, node_command(cfg, name, module, overrides_file=overrides_file))
+                for name, module in NODES]
     group = ProcessGroup(children, env=child_env(), echo=not args.quiet)
     monitor = Monitor(cfg, record=bool(args.record))
     capture = monitor.capture

@@ -84,7 +84,7 @@ def _cfg(**kw):
     from quad_fntsmc.core.vehicle import VehicleParams
     base = dict(params_file=Path('/x/quad_fntsmc.yaml'), namespace='/uav1', scenario='hover',
                 controller='pid', duration_s=6.0, lockstep=True, metric_start_s=5.0,
-                vehicle=VehicleParams())
+                vehicle=VehicleParams(), trajectory_kind='hover')
     base.update(kw)
     return launcher.RunConfig(**base)
 
@@ -99,14 +99,14 @@ def test_node_command_lockstep():
     assert params['scenario'] == 'hover'
     assert float(params['duration_s']) > 6.0
     traj = dict(a.split(':=') for a in launcher.node_command(_cfg(), 'trajectory', 'm')[9::2])
-    assert traj['use_sim_time'] == 'true' and traj['kind'] == 'scenario'
+    assert traj['use_sim_time'] == 'true' and traj['kind'] == 'hover'
     pos = dict(a.split(':=') for a in launcher.node_command(_cfg(), 'position_controller',
                                                             'm')[9::2])
     assert pos['controller'] == 'pid' and pos['use_sim_time'] == 'true'
 
 
 def test_node_command_real_time_without_scenario():
-    cfg = _cfg(lockstep=False, scenario=None, namespace='/')
+    cfg = _cfg(lockstep=False, scenario=None, namespace='/', trajectory_kind=None)
     for name, module in launcher.NODES:
         argv = launcher.node_command(cfg, name, module)
         params = dict(a.split(':=') for a in argv[9::2])
@@ -115,6 +115,31 @@ def test_node_command_real_time_without_scenario():
         assert argv[7] == '__ns:=/'
     plant = dict(a.split(':=') for a in launcher.node_command(cfg, 'plant', 'm')[9::2])
     assert plant['publish_clock'] == 'false'
+
+
+def test_overrides_file_wins_over_node_specific_entries(tmp_path):
+    """rcl applies ``-p`` as ``/**``: a node entry of the main file would beat it, ours must not."""
+    rclpy = pytest.importorskip('rclpy')
+    cfg = _cfg(params_file=tmp_path / 'main.yaml', lockstep=False)
+    cfg.params_file.write_text('/**:\n  ros__parameters:\n    lockstep: true\n'
+                               '/**/plant:\n  ros__parameters:\n    publish_clock: true\n'
+                               '    duration_s: 99.0\n')
+    over = launcher.write_overrides(cfg, tmp_path)
+    argv = launcher.node_command(cfg, 'plant', 'plant_node', overrides_file=over)
+    ros_args = argv[argv.index('--ros-args'):]
+    context = rclpy.Context()
+    rclpy.init(args=ros_args, context=context, domain_id=int(os.getpid() % 100 + 1))
+    try:
+        node = rclpy.create_node('plant', context=context, enable_rosout=False)
+        node.declare_parameter('publish_clock', True)
+        node.declare_parameter('duration_s', 0.0)
+        node.declare_parameter('lockstep', True)
+        assert node.get_parameter('publish_clock').value is False
+        assert node.get_parameter('duration_s').value == pytest.approx(6.5)
+        assert node.get_parameter('lockstep').value is False
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
 
 
 @pytest.mark.parametrize('given, expected', [('', '/'), ('/', '/'), ('uav1', '/uav1'),
@@ -276,12 +301,18 @@ class LauncherProcess:
                                      env=env, cwd=cwd, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True)
         self.lines = []
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
+        self.out = []
+        self._readers = [threading.Thread(target=self._read, args=(self.proc.stderr, self.lines),
+                                          daemon=True),
+                         threading.Thread(target=self._read, args=(self.proc.stdout, self.out),
+                                          daemon=True)]
+        for reader in self._readers:
+            reader.start()
 
-    def _read(self):
-        for line in self.proc.stderr:
-            self.lines.append(line.rstrip('\n'))
+    @staticmethod
+    def _read(stream, sink):
+        for line in stream:
+            sink.append(line.rstrip('\n'))
 
     def wait_for(self, pattern, timeout):
         deadline = time.monotonic() + timeout
@@ -297,14 +328,16 @@ class LauncherProcess:
         return '\n'.join(self.lines[-80:])
 
     def finish(self, timeout):
+        """Wait for the exit (kill after ``timeout``); return stdout."""
         try:
-            out, _ = self.proc.communicate(timeout=timeout)
+            self.proc.wait(timeout=timeout)
         finally:
             if self.proc.poll() is None:
                 self.proc.kill()
                 self.proc.wait()
-        self._reader.join(timeout=2)
-        return out
+            for reader in self._readers:
+                reader.join(timeout=5)
+        return '\n'.join(self.out)
 
 
 def _child_pids(pid):
