@@ -14,13 +14,15 @@
 #   yaw:        tau_max = 2 * 0.06 * 7.066 = 0.848 N m,         I = 0.055225 -> 15.35 rad/s^2
 position:
   position:
-    kp_xy: 0.95          # [1/s] MPC_XY_P [PX4]
-    kp_z: 1.0            # [1/s] MPC_Z_P [PX4]
+    kp_xy: 3.0           # [1/s] PX4 MPC_XY_P 0.95 -> 3.0 [tuned]: PX4 defaults gave 0.13-0.47 m RMSE
+                         # (circle, helix_disturbed); a 2-D sweep kp x kv x ki picked 3 / 10 / 20
+    kp_z: 3.0            # [1/s] PX4 MPC_Z_P 1.0 -> 3.0 [tuned] (same sweep, z = xy)
   velocity:
-    kp_xy: 1.8           # [1/s] MPC_XY_VEL_P_ACC [PX4]
-    kp_z: 4.0            # [1/s] MPC_Z_VEL_P_ACC [PX4]
-    ki_xy: 0.4           # [1/s^2] MPC_XY_VEL_I_ACC [PX4]
-    ki_z: 2.0            # [1/s^2] MPC_Z_VEL_I_ACC [PX4]
+    kp_xy: 10.0          # [1/s] PX4 MPC_XY_VEL_P_ACC 1.8 -> 10 [tuned]
+    kp_z: 10.0           # [1/s] PX4 MPC_Z_VEL_P_ACC 4.0 -> 10 [tuned]
+    ki_xy: 20.0          # [1/s^2] PX4 MPC_XY_VEL_I_ACC 0.4 -> 20 [tuned]: the 0.8 rad/s force
+                         # disturbance of helix_disturbed needs integral action well above 0.8 rad/s
+    ki_z: 20.0           # [1/s^2] PX4 MPC_Z_VEL_I_ACC 2.0 -> 20 [tuned]
     kd_xy: 0.2           # [-] MPC_XY_VEL_D_ACC [PX4]
     kd_z: 0.0            # [-] MPC_Z_VEL_D_ACC [PX4]
     int_max_xy: 9.80665  # [m/s^2] PX4 bounds only z explicitly (by g); xy the same bound here
@@ -35,23 +37,28 @@ position:
     thrust_max: 0.9      # [-] PX4 MPC_THR_MAX is 1.0; 0.9 keeps torque headroom in our mixer
 attitude:
   attitude:
-    kp_roll: 6.5         # [1/s] MC_ROLL_P [PX4]
-    kp_pitch: 6.5        # [1/s] MC_PITCH_P [PX4]
+    kp_roll: 10.0        # [1/s] PX4 MC_ROLL_P 6.5 -> 10 [tuned]: keeps the attitude loop >= 3x
+                         # faster than the (faster) velocity loop
+    kp_pitch: 10.0       # [1/s] PX4 MC_PITCH_P 6.5 -> 10 [tuned]
     kp_yaw: 2.8          # [1/s] MC_YAW_P [PX4]
     yaw_weight: 0.4      # [-] MC_YAW_WEIGHT [PX4]
-    rate_max_rp: 3.839724354387525   # [rad/s] MC_ROLLRATE_MAX = MC_PITCHRATE_MAX 220 deg/s [PX4]
+    rate_max_rp: 8.0     # [rad/s] PX4 MC_ROLLRATE_MAX 220 deg/s = 3.84 -> 8 (458 deg/s) [tuned]: with
+                         # 3.84 a raw 1 m step overshot 43 % (reversing a 45 deg tilt took 0.4 s); 0 % now
     rate_max_yaw: 3.490658503988659  # [rad/s] MC_YAWRATE_MAX 200 deg/s [PX4]
   rate:
-    kp_rp: 12.87         # [1/s] MC_ROLLRATE_P 0.15 * 85.8 [PX4->SI]
-    ki_rp: 17.16         # [1/s^2] MC_ROLLRATE_I 0.2 * 85.8 [PX4->SI]
-    kd_rp: 0.2573        # [-] MC_ROLLRATE_D 0.003 * 85.8 [PX4->SI]
+    kp_rp: 35.0          # [1/s] MC_ROLLRATE_P 0.15 * 85.8 = 12.87 [PX4->SI] -> 35 [tuned]: rate-loop
+                         # bandwidth ~35 rad/s, below the 1/(2 tau_up) = 40 rad/s rotor limit
+    ki_rp: 46.7          # [1/s^2] MC_ROLLRATE_I 0.2 * 85.8 = 17.16 [PX4->SI] -> 46.7 [tuned]
+                         # (PX4's I/P ratio 1.33 kept; 3 rad/s^2 torque disturbance of helix_disturbed)
+    kd_rp: 0.3           # [-] MC_ROLLRATE_D 0.003 * 85.8 = 0.257 [PX4->SI] -> 0.3 [tuned]
     ff_rp: 0.0           # [1/s] MC_ROLLRATE_FF 0 [PX4]
     int_lim_rp: 25.73    # [rad/s^2] MC_RR_INT_LIM 0.3 * 85.8 [PX4->SI]
-    kp_yaw: 3.071        # [1/s] MC_YAWRATE_P 0.2 * 15.35 [PX4->SI]
-    ki_yaw: 1.535        # [1/s^2] MC_YAWRATE_I 0.1 * 15.35 [PX4->SI]
+    kp_yaw: 10.0         # [1/s] MC_YAWRATE_P 0.2 * 15.35 = 3.07 [PX4->SI] -> 10 [tuned]: with 3.07 the
+                         # 1 rad/s^2 yaw disturbance left 0.08 rad attitude RMSE (0.02 now)
+    ki_yaw: 10.0         # [1/s^2] MC_YAWRATE_I 0.1 * 15.35 = 1.54 [PX4->SI] -> 10 [tuned]
     kd_yaw: 0.0          # [-] MC_YAWRATE_D 0 [PX4]
     ff_yaw: 0.0          # [1/s] MC_YAWRATE_FF 0 [PX4]
-    int_lim_yaw: 4.606   # [rad/s^2] MC_YR_INT_LIM 0.3 * 15.35 [PX4->SI]
+    int_lim_yaw: 10.0    # [rad/s^2] MC_YR_INT_LIM 0.3 * 15.35 = 4.61 [PX4->SI] -> 10 [tuned]
     d_cutoff_hz: 30.0    # [Hz] IMU_DGYRO_CUTOFF [PX4]
     gyro_comp: 0         # [-] PX4 has no w x Jw term
     torque_limit: 1.0    # [-] of VehicleParams.torque_max(); the mixer does the rest

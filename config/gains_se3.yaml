@@ -7,8 +7,9 @@
 # runs on the default 1.5 kg vehicle, reason given; [ours] = not in the paper.
 position:
   position:
-    kx: 16.0             # [1/s^2] 16 m / m [paper]
-    kv: 5.6              # [1/s] 5.6 m / m [paper]
+    kx: 30.0             # [1/s^2] paper 16 m / m = 16 -> 30 [tuned]: sweep kx {16..64}; kx >= 50 limit-
+                         # cycles at the thrust limit in figure8_wind (+30 % mass), 36 is best but close to it
+    kv: 8.0              # [1/s] paper 5.6 m / m = 5.6 -> 8 [tuned]: keeps the paper's damping ~0.7
     omega_ff: 1          # [-] W_d, Wdot_d from flatness (reference jerk/snap) [ours]
   limits:
     tilt_max_deg: 45.0   # [deg] feasibility clamp, same as the PID baseline [ours]
@@ -16,6 +17,10 @@ position:
     thrust_max: 0.9      # [-] of max thrust, torque headroom [ours]
 attitude:
   attitude:
-    k_r: [107.44, 104.26, 63.98]   # [1/s^2] 8.81 / (0.0820, 0.0845, 0.1377) [paper]
-    k_w: [30.98, 30.06, 18.45]     # [1/s] 2.54 / (0.0820, 0.0845, 0.1377) [paper]
+    k_r: [400.0, 400.0, 240.0]     # [1/s^2] paper 8.81 / J = (107.4, 104.3, 64.0) -> [tuned]: the paper's
+                                   # pair has damping 1.5 and a slow pole at 4 rad/s (slower than the
+                                   # position loop): 0.19 rad attitude lag on the circle without feed-
+                                   # forward. Now w_n = 20 rad/s (yaw 15.5), damping 1; yaw keeps the
+                                   # paper's 0.6 ratio
+    k_w: [40.0, 40.0, 30.98]       # [1/s] paper 2.54 / J = (31.0, 30.1, 18.4) -> 2 sqrt(k_r) [tuned]
     torque_limit: 1.0    # [-] of VehicleParams.torque_max() [ours]
