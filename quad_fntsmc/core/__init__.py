@@ -12,6 +12,7 @@ Stable API::
 World ENU, body FLU, quaternion (x, y, z, w) body->world, SI units.
 """
 
+from quad_fntsmc.core import jitcache  # noqa: F401  (first: sets numba's cache folder)
 from quad_fntsmc.core.types import AttitudeSetpoint, Command, PositionInfo, Reference, State
 from quad_fntsmc.core.vehicle import VehicleParams
 from quad_fntsmc.errors import ConfigError
