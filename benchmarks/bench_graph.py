@@ -24,6 +24,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -96,7 +97,10 @@ class Probe:
 
 def _start_graph(cfg):
     launcher.warm_numba_cache(cfg)
-    children = [launcher.Child(name, launcher.node_command(cfg, name, module))
+    scratch = tempfile.mkdtemp(prefix='bench_graph_')
+    overrides = launcher.write_overrides(cfg, scratch)
+    children = [launcher.Child(name, launcher.node_command(cfg, name, module,
+                                                           overrides_file=overrides))
                 for name, module in launcher.NODES]
     group = launcher.ProcessGroup(children, env=launcher.child_env(), echo=False)
     group.start()

@@ -20,8 +20,6 @@ Exit codes: 0 done, 1 a node died or the graph stalled, 2 bad arguments/config, 
 
 import argparse
 import collections
-import ctypes
-import ctypes.util
 import datetime
 import json
 import math
@@ -51,6 +49,8 @@ PARAMS_FILE = 'quad_fntsmc.yaml'
 DEFAULT_CONTROLLER = 'fntsmc_rbfnn'
 PLANT_DURATION_MARGIN_S = 0.5
 """The plant runs this much sim time past ``--duration`` (the launcher decides the end)."""
+UPSTREAM_STREAMS = ('reference', 'attitude_setpoint', 'wrench')
+"""Streams of trajectory and the controllers the monitor must see before the plant starts."""
 TAIL_LINES = 30
 """Lines of a node's output kept for the report when it dies."""
 
@@ -59,25 +59,24 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 # ---------------------------------------------------------------------------------------------
 # child processes
-_PR_SET_PDEATHSIG = 1
+_DIE_WITH_PARENT = (
+    'import ctypes, os, signal, sys\n'
+    'try:\n'
+    '    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)\n'
+    'except (OSError, AttributeError):\n'
+    '    pass\n'
+    'if os.getppid() != int(sys.argv[1]):\n'
+    '    os._exit(1)\n'
+    'os.execv(sys.argv[2], sys.argv[2:])\n')
+"""Tiny exec wrapper: ``PR_SET_PDEATHSIG`` (SIGTERM when the launcher dies, kept across exec),
+then exec the node in the same process. Used instead of ``preexec_fn``, which is unsafe in a
+process that already runs threads (the DDS threads of the monitor)."""
 
 
-def _load_prctl():
+def _wrapped(argv):
     if not sys.platform.startswith('linux'):
-        return None
-    try:
-        return ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
-
-
-_PRCTL = _load_prctl()
-
-
-def _die_with_parent():
-    """Runs in the child between fork and exec: get SIGTERM when the launcher dies."""
-    if _PRCTL is not None:
-        _PRCTL(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        return list(argv)
+    return [sys.executable, '-S', '-c', _DIE_WITH_PARENT, str(os.getpid()), *argv]
 
 
 @dataclass
@@ -139,20 +138,17 @@ class ProcessGroup:
         self.env = env
         self.echo = echo
 
-    def start(self):
-        """Spawn every child, then start the output readers (no extra thread exists at fork)."""
-        try:
-            for child in self.children:
-                child.popen = subprocess.Popen(
-                    list(child.argv), env=self.env, stdin=subprocess.DEVNULL,
-                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, process_group=0,
-                    preexec_fn=_die_with_parent)
-        finally:
-            for child in self.children:
-                if child.popen is not None:
-                    child.reader = threading.Thread(target=_pump, args=(child, self.echo),
-                                                    name=f'pump-{child.name}', daemon=True)
-                    child.reader.start()
+    def start(self, names=None):
+        """Spawn the children called ``names`` (default: all not started yet), in order."""
+        for child in self.children:
+            if child.popen is not None or (names is not None and child.name not in names):
+                continue
+            child.popen = subprocess.Popen(
+                _wrapped(child.argv), env=self.env, stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, process_group=0)
+            child.reader = threading.Thread(target=_pump, args=(child, self.echo),
+                                            name=f'pump-{child.name}', daemon=True)
+            child.reader.start()
 
     def first_exited(self):
         """The first child (in start order) that is no longer running, or None."""
@@ -389,9 +385,9 @@ class Monitor:
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
-        self.subs = []
+        self.subs = {}
         for key, stream in self.capture.streams.items():
-            self.subs.append(self.node.create_subscription(
+            self.subs[key] = (self.node.create_subscription(
                 recording.message_class(stream.msgtype), stream.topic,
                 lambda data, k=key: self.capture.add(k, data, time.monotonic_ns()), qos,
                 raw=True))
@@ -405,6 +401,10 @@ class Monitor:
         except (ImportError, AttributeError, RuntimeError):
             from rclpy.executors import SingleThreadedExecutor
             return SingleThreadedExecutor(context=self.context)
+
+    def matched(self, keys):
+        """True when every stream in ``keys`` has at least one matched publisher."""
+        return all(self.subs[k].get_publisher_count() > 0 for k in keys)
 
     def spin_for(self, seconds):
         """Process incoming messages for ``seconds`` of wall time."""
@@ -517,7 +517,11 @@ def _run(cfg, args, overrides_file):
     duration_ns = int(round(cfg.duration_s * 1e9))
     with _Interrupt() as interrupt:
         try:
-            group.start()
+            # the plant last, once the monitor sees the other nodes' publishers: in lockstep
+            # the plant starts stepping as soon as the controllers answer, and the monitor
+            # must not miss the first steps while it discovers the graph
+            group.start([name for name, _m in NODES if name != 'plant'])
+            plant_started = False
             last_sim, last_progress = None, time.monotonic()
             while True:
                 monitor.spin_for(0.05)
@@ -531,6 +535,12 @@ def _run(cfg, args, overrides_file):
                     failure = dead
                     code = EXIT_FAILED
                     break
+                if not plant_started:
+                    if monitor.matched(UPSTREAM_STREAMS) or \
+                            now - wall_start > args.startup_timeout / 2:
+                        group.start(['plant'])
+                        plant_started = True
+                    continue
                 sim = capture.sim_ns
                 if sim is not None and last_sim is None:
                     _log(f'graph running: first plant message after {now - wall_start:.1f} s')

@@ -450,6 +450,28 @@ def test_ctrl_c_stops_every_node(ros_env, tmp_path):
     assert 'did not stop cleanly' not in run.stderr()
 
 
+@needs_nodes
+def test_killed_launcher_leaves_no_orphans(ros_env, tmp_path):
+    """SIGKILL cannot be handled: PR_SET_PDEATHSIG makes the nodes exit with the launcher."""
+    run = LauncherProcess(['--scenario', 'hover', '--duration', '600', '--quiet'], ros_env,
+                          tmp_path)
+    try:
+        assert run.wait_for('graph running', timeout=90), run.stderr()
+        children = _node_children(run.proc.pid)
+        assert set(children) == set(NODE_NAMES), children
+        run.proc.kill()
+        run.finish(timeout=10)
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and not all(_gone(p) for p in children.values()):
+            time.sleep(0.1)
+    finally:
+        for pid in children.values() if 'children' in locals() else ():
+            if not _gone(pid):
+                os.kill(pid, signal.SIGKILL)
+    for name, pid in children.items():
+        assert _gone(pid), f'{name} (pid {pid}) outlived the killed launcher'
+
+
 def test_parser_accepts_the_documented_options():
     args = launcher.build_parser().parse_args(
         ['--params', 'f.yaml', '--namespace', 'uav1', '--scenario', 'helix', '--duration', '6',
