@@ -1,0 +1,1 @@
+"""Evaluation at scale: Monte Carlo, the comparison report, gain tuning (pure, no rclpy)."""
