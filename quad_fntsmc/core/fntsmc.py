@@ -40,7 +40,7 @@ from quad_fntsmc.core import layout as L
 from quad_fntsmc.core import rbf
 from quad_fntsmc.core.gains import GainGroup, GainSpec
 from quad_fntsmc.core.manifold import kappa, theta_k, theta_prime_k
-from quad_fntsmc.core.mathutil import JIT, sig, wrap_pi
+from quad_fntsmc.core.mathutil import JIT, all_finite, sig, wrap_pi
 from quad_fntsmc.core.setpoint import acceleration_to_attsp, limit_acceleration
 from quad_fntsmc.errors import ConfigError
 
@@ -137,14 +137,6 @@ def _learn(i, e, e_dot, s, dt, params, mem, woff):
 
 
 @numba.njit(**JIT)
-def _all_finite(a):
-    for k in range(a.shape[0]):
-        if not math.isfinite(a[k]):
-            return False
-    return True
-
-
-@numba.njit(**JIT)
 def _euler(q0, q1, q2, q3):
     """ZYX (roll, pitch, yaw) [rad] of quaternion (x, y, z, w), as mathutil.quat_to_euler."""
     n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
@@ -168,7 +160,7 @@ def position_step(dt, meas, ref, params, mem, attsp, pinfo):
     mem (POSITION_MEM_SIZE,). Non-finite meas/ref/dt -> SP_VALID = 0, level hover setpoint at
     the nominal hover thrust, mem untouched.
     """
-    ok = _all_finite(meas) and _all_finite(ref) and math.isfinite(dt)
+    ok = all_finite(meas) and all_finite(ref) and math.isfinite(dt)
     if not ok:
         yaw = ref[L.RYAW]
         if not math.isfinite(yaw):
@@ -251,7 +243,7 @@ def attitude_step(dt, meas, attsp, params, mem, out):
     finite (else nominal hover), zero torque, mem untouched. An attsp flagged invalid (finite) is
     executed but the output is flagged invalid and adaptation is frozen.
     """
-    ok = _all_finite(meas) and _all_finite(attsp) and math.isfinite(dt)
+    ok = all_finite(meas) and all_finite(attsp) and math.isfinite(dt)
     if not ok:
         th = attsp[L.SP_THRUST]
         if not math.isfinite(th):

@@ -39,6 +39,26 @@ def wrap_pi(a):
 
 
 @numba.njit(**JIT)
+def all_finite(a):
+    """True when every entry of the 1-D array a is finite."""
+    for i in range(a.shape[0]):
+        if not math.isfinite(a[i]):
+            return False
+    return True
+
+
+@numba.njit(**JIT)
+def quat_mul(a, b, out):
+    """Hamilton product out = a * b of quaternions (x, y, z, w)."""
+    ax, ay, az, aw = a[0], a[1], a[2], a[3]
+    bx, by, bz, bw = b[0], b[1], b[2], b[3]
+    out[0] = aw * bx + ax * bw + ay * bz - az * by
+    out[1] = aw * by - ax * bz + ay * bw + az * bx
+    out[2] = aw * bz + ax * by - ay * bx + az * bw
+    out[3] = aw * bw - ax * bx - ay * by - az * bz
+
+
+@numba.njit(**JIT)
 def quat_to_rot(q, r):
     """Write the rotation matrix (body->world) of quaternion q=(x,y,z,w) into the 3x3 array r."""
     x, y, z, w = q[0], q[1], q[2], q[3]

@@ -38,19 +38,14 @@ import numpy as np
 
 from quad_fntsmc.core import layout as L
 from quad_fntsmc.core.gains import GainGroup, GainSpec
-from quad_fntsmc.core.mathutil import GRAVITY, JIT, clamp, quat_to_euler, quat_to_rot, rot_to_quat
-from quad_fntsmc.core.setpoint import limit_acceleration
+from quad_fntsmc.core.mathutil import (GRAVITY, JIT, all_finite, clamp, quat_mul, quat_to_euler,
+                                      quat_to_rot, rot_to_quat)
+from quad_fntsmc.core.setpoint import (check_thrust_fractions, limit_acceleration, safe_attsp,
+                                       safe_output)
 from quad_fntsmc.errors import ConfigError
 
 # ------------------------------------------------------------------ gain schema
 _INF = 1e6
-
-
-def _check_limits(v):
-    if v['thrust_min'] >= v['thrust_max']:
-        msg = (f"limits.thrust_min ({v['thrust_min']:g}) must be below limits.thrust_max "
-               f"({v['thrust_max']:g}) (fractions of the vehicle's maximum thrust)")
-        raise ConfigError(msg)
 
 
 POSITION_GROUPS = {
@@ -80,7 +75,7 @@ POSITION_GROUPS = {
         GainSpec('thrust_min', 0.0, 1.0, 'minimum collective thrust, fraction of the maximum'),
         GainSpec('thrust_max', 0.0, 1.0, 'maximum collective thrust, fraction of the maximum',
                  low_open=True),
-    ), check=_check_limits),
+    ), check=check_thrust_fractions),
 }
 
 ATTITUDE_GROUPS = {
@@ -217,23 +212,6 @@ def pack_attitude(gains, vehicle):
 
 
 # ------------------------------------------------------------------ small compiled helpers
-@numba.njit(**JIT)
-def _finite(a):
-    for i in range(a.shape[0]):
-        if not math.isfinite(a[i]):
-            return False
-    return True
-
-
-@numba.njit(**JIT)
-def _qmul(a, b, out):
-    """Hamilton product out = a * b, quaternions (x, y, z, w)."""
-    ax, ay, az, aw = a[0], a[1], a[2], a[3]
-    bx, by, bz, bw = b[0], b[1], b[2], b[3]
-    out[0] = aw * bx + ax * bw + ay * bz - az * by
-    out[1] = aw * by - ax * bz + ay * bw + az * bx
-    out[2] = aw * bz + ax * by - ay * bx + az * bw
-    out[3] = aw * bw - ax * bx - ay * by - az * bz
 
 
 @numba.njit(**JIT)
@@ -296,38 +274,14 @@ def bodyz_to_attitude(bz0, bz1, bz2, yaw, r, q):
     rot_to_quat(r, q)
 
 
-@numba.njit(**JIT)
-def _safe_attsp(meas, mass, g, attsp, pinfo):
-    """Invalid setpoint: hover thrust, level at the measured yaw (if finite), no rates."""
-    attsp[:] = 0.0
-    attsp[L.SP_THRUST] = mass * g
-    x, y, z, w = meas[6], meas[7], meas[8], meas[9]
-    yaw = 0.0
-    if math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and math.isfinite(w):
-        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        if not math.isfinite(yaw):
-            yaw = 0.0
-    attsp[L.SP_Q.start + 2] = math.sin(0.5 * yaw)
-    attsp[L.SP_Q.start + 3] = math.cos(0.5 * yaw)
-    attsp[L.SP_VALID] = 0.0
-    pinfo[:] = 0.0
-
-
-@numba.njit(**JIT)
-def _safe_out(hover, out):
-    out[:] = 0.0
-    out[L.O_THRUST] = hover
-    out[L.O_VALID] = 0.0
-
-
 # ------------------------------------------------------------------ position half
 @numba.njit(**JIT)
 def position_step(dt, meas, ref, params, mem, attsp, pinfo):
     """One position-loop tick: writes attsp (12,) and pinfo (11,); updates mem (10,)."""
     mass = params[PP_MASS]
     g = params[PP_G]
-    if not (_finite(meas) and _finite(ref) and math.isfinite(dt)):
-        _safe_attsp(meas, mass, g, attsp, pinfo)
+    if not (all_finite(meas) and all_finite(ref) and math.isfinite(dt)):
+        safe_attsp(meas, mass, g, attsp, pinfo)
         return
     first = mem[PM_INIT] == 0.0
     adapt = meas[L.ADAPT] != 0.0
@@ -388,9 +342,9 @@ def position_step(dt, meas, ref, params, mem, attsp, pinfo):
     bodyz_to_attitude(ul[0] / n, ul[1] / n, az / n, ref[L.RYAW], r, q)
     yr = ref[L.RYAW_RATE]
 
-    ok = math.isfinite(n) and n > 0.0 and _finite(q) and _finite(integ) and _finite(adot)
+    ok = math.isfinite(n) and n > 0.0 and all_finite(q) and all_finite(integ) and all_finite(adot)
     if not ok:
-        _safe_attsp(meas, mass, g, attsp, pinfo)
+        safe_attsp(meas, mass, g, attsp, pinfo)
         return
     attsp[L.SP_THRUST] = mass * n
     for i in range(4):
@@ -453,12 +407,12 @@ def attitude_rate_setpoint(q, qd, kp, yaw_w, out):
         for i in range(4):
             qdr[i] = qd[i]      # roll or pitch of 180 deg: full attitude control
     else:
-        _qmul(qred, q, qdr)     # reduced attitude, absolute
+        quat_mul(qred, q, qdr)     # reduced attitude, absolute
     # q_mix = qdr^-1 * qd (pure yaw rotation in the body frame), weighted by yaw_w
     qinv = np.empty(4)
     qinv[0], qinv[1], qinv[2], qinv[3] = -qdr[0], -qdr[1], -qdr[2], qdr[3]
     qmix = np.empty(4)
-    _qmul(qinv, qd, qmix)
+    quat_mul(qinv, qd, qmix)
     if qmix[3] < 0.0:
         for i in range(4):
             qmix[i] = -qmix[i]
@@ -469,12 +423,12 @@ def attitude_rate_setpoint(q, qd, kp, yaw_w, out):
     yq[2] = math.sin(yaw_w * math.asin(z))
     yq[3] = math.cos(yaw_w * math.acos(w))
     qmixd = np.empty(4)
-    _qmul(qdr, yq, qmixd)
+    quat_mul(qdr, yq, qmixd)
     # error quaternion qe = q^-1 * qmixd, canonical (w >= 0)
     qi = np.empty(4)
     qi[0], qi[1], qi[2], qi[3] = -q[0], -q[1], -q[2], q[3]
     qe = np.empty(4)
-    _qmul(qi, qmixd, qe)
+    quat_mul(qi, qmixd, qe)
     s = 2.0 if qe[3] >= 0.0 else -2.0
     for i in range(3):
         out[i] = s * qe[i] * kp[i]
@@ -484,8 +438,8 @@ def attitude_rate_setpoint(q, qd, kp, yaw_w, out):
 def attitude_step(dt, meas, attsp, params, mem, out):
     """One attitude + rate tick: writes out (16,); updates mem (10,)."""
     hover = params[AP_HOVER]
-    if not (_finite(meas) and _finite(attsp) and math.isfinite(dt)):
-        _safe_out(hover, out)
+    if not (all_finite(meas) and all_finite(attsp) and math.isfinite(dt)):
+        safe_output(hover, out)
         return
     first = mem[AM_INIT] == 0.0
     adapt = meas[L.ADAPT] != 0.0
@@ -558,8 +512,8 @@ def attitude_step(dt, meas, attsp, params, mem, out):
         thrust = 0.0
         satflag = 1.0
 
-    if not (_finite(tau) and _finite(integ) and _finite(wdot) and math.isfinite(thrust)):
-        _safe_out(hover, out)
+    if not (all_finite(tau) and all_finite(integ) and all_finite(wdot) and math.isfinite(thrust)):
+        safe_output(hover, out)
         return
     out[:] = 0.0
     out[L.O_THRUST] = thrust

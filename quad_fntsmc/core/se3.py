@@ -41,16 +41,10 @@ import numpy as np
 
 from quad_fntsmc.core import layout as L
 from quad_fntsmc.core.gains import GainGroup, GainSpec, validate_gains
-from quad_fntsmc.core.mathutil import JIT, clamp, quat_to_euler, quat_to_rot, rot_to_quat
-from quad_fntsmc.core.setpoint import limit_acceleration
+from quad_fntsmc.core.mathutil import JIT, all_finite, clamp, quat_to_euler, quat_to_rot, rot_to_quat
+from quad_fntsmc.core.setpoint import (check_thrust_fractions, limit_acceleration, safe_attsp,
+                                       safe_output)
 from quad_fntsmc.errors import ConfigError
-
-
-def _check_limits(v):
-    if v['thrust_min'] >= v['thrust_max']:
-        msg = (f"limits.thrust_min ({v['thrust_min']:g}) must be below limits.thrust_max "
-               f"({v['thrust_max']:g}) (fractions of the vehicle's maximum thrust)")
-        raise ConfigError(msg)
 
 
 POSITION_GROUPS = {
@@ -64,7 +58,7 @@ POSITION_GROUPS = {
         GainSpec('thrust_min', 0.0, 1.0, 'minimum collective thrust, fraction of the maximum'),
         GainSpec('thrust_max', 0.0, 1.0, 'maximum collective thrust, fraction of the maximum',
                  low_open=True),
-    ), check=_check_limits),
+    ), check=check_thrust_fractions),
 }
 
 ATTITUDE_GROUPS = {
@@ -136,12 +130,6 @@ def pack_attitude(gains, vehicle):
 
 
 # ------------------------------------------------------------------ helpers
-@numba.njit(**JIT)
-def _finite(a):
-    for i in range(a.shape[0]):
-        if not math.isfinite(a[i]):
-            return False
-    return True
 
 
 @numba.njit(**JIT)
@@ -182,35 +170,14 @@ def attitude_error(r, rd, er):
     return 0.5 * (3.0 - (m[0, 0] + m[1, 1] + m[2, 2]))
 
 
-@numba.njit(**JIT)
-def _safe_attsp(meas, mass, g, attsp, pinfo):
-    attsp[:] = 0.0
-    attsp[L.SP_THRUST] = mass * g
-    x, y, z, w = meas[6], meas[7], meas[8], meas[9]
-    yaw = 0.0
-    if math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and math.isfinite(w):
-        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        if not math.isfinite(yaw):
-            yaw = 0.0
-    attsp[L.SP_Q.start + 2] = math.sin(0.5 * yaw)
-    attsp[L.SP_Q.start + 3] = math.cos(0.5 * yaw)
-    pinfo[:] = 0.0
-
-
-@numba.njit(**JIT)
-def _safe_out(hover, out):
-    out[:] = 0.0
-    out[L.O_THRUST] = hover
-
-
 # ------------------------------------------------------------------ position half
 @numba.njit(**JIT)
 def position_step(dt, meas, ref, params, mem, attsp, pinfo):
     """One position tick (Lee 2010 translational law, ENU): writes attsp and pinfo."""
     mass = params[PP_MASS]
     g = params[PP_G]
-    if not (_finite(meas) and _finite(ref) and math.isfinite(dt)):
-        _safe_attsp(meas, mass, g, attsp, pinfo)
+    if not (all_finite(meas) and all_finite(ref) and math.isfinite(dt)):
+        safe_attsp(meas, mass, g, attsp, pinfo)
         return
     kx, kv = params[PP_KX], params[PP_KV]
     q = meas[6:10].copy()
@@ -288,8 +255,8 @@ def position_step(dt, meas, ref, params, mem, attsp, pinfo):
     qd = np.empty(4)
     if ok:
         rot_to_quat(rd0, qd)
-    if not (ok and _finite(qd) and _finite(wd) and _finite(wdd) and math.isfinite(fs)):
-        _safe_attsp(meas, mass, g, attsp, pinfo)
+    if not (ok and all_finite(qd) and all_finite(wd) and all_finite(wdd) and math.isfinite(fs)):
+        safe_attsp(meas, mass, g, attsp, pinfo)
         return
     attsp[L.SP_THRUST] = mass * fs
     for i in range(4):
@@ -310,8 +277,8 @@ def position_step(dt, meas, ref, params, mem, attsp, pinfo):
 def attitude_step(dt, meas, attsp, params, mem, out):
     """One attitude tick (Lee 2010 rotational law): writes out (16,)."""
     hover = params[AP_HOVER]
-    if not (_finite(meas) and _finite(attsp) and math.isfinite(dt)):
-        _safe_out(hover, out)
+    if not (all_finite(meas) and all_finite(attsp) and math.isfinite(dt)):
+        safe_output(hover, out)
         return
     r = np.empty((3, 3))
     rd = np.empty((3, 3))
@@ -357,8 +324,8 @@ def attitude_step(dt, meas, attsp, params, mem, out):
     elif thrust < 0.0:
         thrust = 0.0
         satflag = 1.0
-    if not (_finite(tau) and _finite(er)):
-        _safe_out(hover, out)
+    if not (all_finite(tau) and all_finite(er)):
+        safe_output(hover, out)
         return
     out[:] = 0.0
     out[L.O_THRUST] = thrust

@@ -12,6 +12,41 @@ import numba
 
 from quad_fntsmc.core import layout as L
 from quad_fntsmc.core.mathutil import JIT, clamp, euler_to_quat
+from quad_fntsmc.errors import ConfigError
+
+
+def check_thrust_fractions(v):
+    """Cross-check of a ``limits`` gain group: thrust_min below thrust_max."""
+    if v['thrust_min'] >= v['thrust_max']:
+        msg = (f"limits.thrust_min ({v['thrust_min']:g}) must be below limits.thrust_max "
+               f"({v['thrust_max']:g}) (fractions of the vehicle's maximum thrust)")
+        raise ConfigError(msg)
+
+
+@numba.njit(**JIT)
+def safe_attsp(meas, mass, g, attsp, pinfo):
+    """Invalid-input setpoint: hover thrust, level at the measured yaw (if finite), no rates,
+    SP_VALID = 0; pinfo zeroed."""
+    attsp[:] = 0.0
+    attsp[L.SP_THRUST] = mass * g
+    x, y, z, w = meas[6], meas[7], meas[8], meas[9]
+    yaw = 0.0
+    if math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and math.isfinite(w):
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        if not math.isfinite(yaw):
+            yaw = 0.0
+    attsp[L.SP_Q.start + 2] = math.sin(0.5 * yaw)
+    attsp[L.SP_Q.start + 3] = math.cos(0.5 * yaw)
+    attsp[L.SP_VALID] = 0.0
+    pinfo[:] = 0.0
+
+
+@numba.njit(**JIT)
+def safe_output(hover, out):
+    """Invalid-input output: hover thrust [N], zero torque, O_VALID = 0."""
+    out[:] = 0.0
+    out[L.O_THRUST] = hover
+    out[L.O_VALID] = 0.0
 
 
 @numba.njit(**JIT)
