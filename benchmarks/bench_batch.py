@@ -38,7 +38,8 @@ SCENARIO = 'figure8_wind'
 
 def measure(n, controller='fntsmc_rbfnn', duration=20.0, wind=True, repeat=1):
     """Best-of-``repeat`` (vehicle-steps/s, wall [s], steps) for n vehicles in one batch call."""
-    sc = get_scenario(SCENARIO).with_(duration=duration)
+    sc = get_scenario(SCENARIO)
+    sc = sc.with_(duration=duration, metric_start=min(sc.metric_start, 0.5 * duration))
     s = mc.sample_runs(sc, n, seed=1)
     dists = s.disturbances if wind else [Disturbance()] * n
     if not wind:
