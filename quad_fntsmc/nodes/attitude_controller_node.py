@@ -1,0 +1,180 @@
+"""attitude_controller node: attitude setpoint + odometry in, thrust + torque (WrenchStamped) out.
+
+Thin wrapper of ``core.controllers.make_attitude_controller`` (docs/interfaces.md). Real time: a
+timer at ``rate_hz`` on the latest inputs. Lockstep: runs on ``attitude_setpoint`` stamped t_k
+together with ``odom`` t_k and publishes ``wrench_cmd`` stamped t_k. Failsafes: LEVEL_DESCENT
+(setpoint stale), BLIND_DESCENT (odometry stale or invalid).
+"""
+
+import numpy as np
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from std_msgs.msg import Float64
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from quad_fntsmc.core.controllers import CONTROLLER_NAMES, make_attitude_controller
+from quad_fntsmc.core.vehicle import VehicleParams
+from quad_fntsmc.nodes import conversions as C, diagnostics as D, qos
+from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, declare_common, run, wall_timer
+from quad_fntsmc.nodes.failsafe import (AttitudeMode as M, ModeLog, RateMeter, Watchdog,
+                                        WatchdogClock, level_setpoint)
+from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare_vehicle,
+                                      warn_unknown_overrides)
+
+CACHE = 20
+
+RUNTIME = [
+    ('adapt', True, 'online estimation (RBFNN adaptation) enabled', None, None),
+    ('odom_timeout_s', 0.5, 'odometry older than this -> BLIND_DESCENT [s] (node time)',
+     0.001, 60.0),
+    ('setpoint_timeout_s', 0.5, 'setpoint older than this -> LEVEL_DESCENT [s] (node time)',
+     0.001, 60.0),
+    ('land_thrust_factor', 0.9, 'failsafe descent thrust as a fraction of the nominal hover '
+     'thrust [-]', 0.0, 1.0),
+    ('clock_stall_s', 1.0, 'sim clock not advancing for this wall time -> inputs stale [s]',
+     0.01, 60.0),
+]
+
+
+class AttitudeControllerNode(Node):
+    """Attitude loop of the cascade."""
+
+    def __init__(self):
+        super().__init__('attitude_controller')
+        self.lockstep, scenario = declare_common(self)
+        name = declare(self, 'controller', 'fntsmc_rbfnn',
+                       f'controller, one of {", ".join(CONTROLLER_NAMES)}', read_only=True)
+        self.rate_hz = declare(self, 'rate_hz', scenario.control_rate_hz if scenario else 500.0,
+                               'attitude loop rate [Hz] in real-time mode (lockstep: every '
+                               'step)', 1.0, 5000.0, read_only=True)
+        vehicle = declare_vehicle(self, scenario.controller_vehicle if scenario
+                                  else VehicleParams())
+        self.cfg = Settings(self, RUNTIME)
+        self.ctrl = make_attitude_controller(name, vehicle, None, self.rate_hz)
+        self.gain_params = GainParameters(self, self.ctrl)
+        warn_unknown_overrides(self)
+        self.hover = vehicle.hover_thrust
+        self.clock = WatchdogClock(self, self.cfg.clock_stall_s)
+        self.odom_wd = Watchdog(self.cfg.odom_timeout_s)
+        self.sp_wd = Watchdog(self.cfg.setpoint_timeout_s)
+        self.mode = ModeLog(self, M.NOMINAL)
+        self.state = self.sp = None
+        self.dropped = self.invalid = 0
+        self.rate = RateMeter()
+        self.odoms, self.sps, self.done = {}, {}, {}
+        self.pub = self.create_publisher(WrenchStamped, 'wrench_cmd', qos.stream_publisher())
+        self.est_pub = self.create_publisher(Vector3Stamped, '~/rbfnn/estimate',
+                                             qos.stream_publisher())
+        self.s_pub = self.create_publisher(Vector3Stamped, '~/sliding_surface',
+                                           qos.stream_publisher())
+        self.w_pub = self.create_publisher(Float64, '~/rbfnn/weight_norm', qos.stream_publisher())
+        self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
+                                              qos.diagnostics_publisher())
+        sub_qos = qos.stream_subscriber(self.lockstep)
+        self.create_subscription(Odometry, 'odom', self._on_odom, sub_qos)
+        self.create_subscription(MultiDOFJointTrajectory, 'attitude_setpoint', self._on_sp,
+                                 sub_qos)
+        if not self.lockstep:
+            self.create_timer(1.0 / self.rate_hz, self._on_timer)
+        wall_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+
+    # ----- inputs ----------------------------------------------------------------------------
+    def _on_odom(self, msg):
+        state = C.state_from_odometry(msg)
+        if state is None:
+            self.dropped += 1
+            return
+        self.state = state
+        self.odom_wd.feed(self.clock.now())
+        if self.lockstep:
+            self._lockstep(self.odoms, C.stamp_ns(msg.header.stamp), state)
+
+    def _on_sp(self, msg):
+        sp = C.setpoint_from_msg(msg)
+        if sp is None:
+            self.dropped += 1
+            return
+        self.sp = sp
+        self.sp_wd.feed(self.clock.now())
+        if self.lockstep:
+            self._lockstep(self.sps, C.stamp_ns(msg.header.stamp), sp)
+
+    def _lockstep(self, store, ns, value):
+        if ns in self.done:
+            self.pub.publish(self.done[ns])
+            return
+        store[ns] = value
+        for d in (self.odoms, self.sps):
+            while len(d) > CACHE:
+                d.pop(min(d))
+        if ns in self.odoms and ns in self.sps:
+            self._step(ns * 1e-9, ns, self.odoms[ns], self.sps[ns])
+
+    def _on_timer(self):
+        ns = self.get_clock().now().nanoseconds
+        self._step(ns * 1e-9, ns, self.state, self.sp)
+
+    # ----- loop ------------------------------------------------------------------------------
+    def _update_mode(self):
+        now = self.clock.now()
+        self.odom_wd.timeout_s = self.cfg.odom_timeout_s
+        self.sp_wd.timeout_s = self.cfg.setpoint_timeout_s
+        self.clock.stall_s = self.cfg.clock_stall_s
+        if not self.odom_wd.fresh(now):
+            self.mode.set(M.BLIND_DESCENT, now, f'odometry age {self.odom_wd.age(now):.2f} s')
+        elif not self.sp_wd.fresh(now):
+            self.mode.set(M.LEVEL_DESCENT, now, f'setpoint age {self.sp_wd.age(now):.2f} s')
+        else:
+            self.mode.set(M.NOMINAL, now)
+        return self.mode.mode
+
+    def _step(self, t, stamp_ns, state, sp):
+        if state is None or self.sp_wd.last is None:
+            return      # not started: no odometry or no setpoint yet
+        mode = self._update_mode()
+        descent = self.cfg.land_thrust_factor * self.hover
+        cmd = None
+        if mode == M.NOMINAL:
+            cmd = self.ctrl.update(t, state, sp, adapt=bool(self.cfg.adapt))
+        elif mode == M.LEVEL_DESCENT:
+            cmd = self.ctrl.update(t, state, level_setpoint(C.quaternion_yaw(state.quaternion),
+                                                            descent), adapt=False)
+        if cmd is not None:
+            self.rate.tick(t)
+        if cmd is None or not cmd.valid or not C.finite(cmd.thrust, cmd.torque):
+            if cmd is not None:
+                self.invalid += 1
+            thrust, torque, cmd = descent, np.zeros(3), None
+        else:
+            thrust, torque = cmd.thrust, cmd.torque
+        msg = C.wrench_msg(thrust, torque, stamp_ns * 1e-9)
+        self.pub.publish(msg)
+        if self.lockstep:
+            self.done[stamp_ns] = msg
+            while len(self.done) > CACHE:
+                self.done.pop(min(self.done))
+        if cmd is not None and C.finite(cmd.fhat, cmd.s, cmd.weight_norm):
+            self.est_pub.publish(C.vector3_msg(cmd.fhat, stamp_ns * 1e-9, C.BODY_FRAME))
+            self.s_pub.publish(C.vector3_msg(cmd.s, stamp_ns * 1e-9, C.BODY_FRAME))
+            self.w_pub.publish(Float64(data=float(cmd.weight_norm)))
+
+    def _publish_diagnostics(self):
+        mode = self._update_mode()
+        now = self.clock.now()
+        level = D.OK if mode == M.NOMINAL else D.WARN
+        values = {'state': mode.value, 'controller': self.ctrl.name,
+                  'loop_rate_hz': self.rate.read(self.get_clock().now().nanoseconds * 1e-9),
+                  'odom_age_s': self.odom_wd.age(now), 'setpoint_age_s': self.sp_wd.age(now),
+                  'dropped_nonfinite': self.dropped, 'invalid_outputs': self.invalid,
+                  'updates': self.rate.total, 'clock_stalled': self.clock.stalled}
+        self.diag_pub.publish(D.diagnostic_array(self, level, mode.value, values))
+
+
+def main(args=None):
+    """Entry point ``ros2 run quad_fntsmc attitude_controller``."""
+    raise SystemExit(run(AttitudeControllerNode, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,59 @@
+"""Pieces every node shares: the common parameters, the Jazzy main() idiom, diagnostics timer."""
+
+import sys
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+
+from quad_fntsmc.core.scenarios import SCENARIO_NAMES, get_scenario
+from quad_fntsmc.errors import ConfigError
+from quad_fntsmc.nodes.params import declare
+
+DIAGNOSTICS_PERIOD_S = 0.5
+"""Diagnostics are published on a wall-clock timer (they still go out when /clock stalls)."""
+
+
+def declare_common(node):
+    """Declare ``lockstep`` and ``scenario``; returns (lockstep, Scenario or None)."""
+    lockstep = declare(node, 'lockstep', False,
+                       'lockstep simulation: nodes step on messages, not timers (see '
+                       'docs/interfaces.md)', read_only=True)
+    name = declare(node, 'scenario', '',
+                   'named scenario providing defaults (vehicle, rates, trajectory, ...); '
+                   f'empty = explicit parameters; one of {", ".join(SCENARIO_NAMES)}',
+                   read_only=True)
+    return bool(lockstep), (get_scenario(name) if name else None)
+
+
+def wall_timer(node, period_s, callback):
+    """A timer on the steady (wall) clock, independent of use_sim_time."""
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def run(node_cls, args=None):
+    """Jazzy main(): init, spin, clean shutdown; a ConfigError exits 1 with its message."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = node_cls()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as exc:
+        print(f'[{node_cls.__name__}] configuration error: {exc}', file=sys.stderr, flush=True)
+        code = 1
+    except rclpy.exceptions.ParameterException as exc:
+        print(f'[{node_cls.__name__}] parameter error: {exc}', file=sys.stderr, flush=True)
+        code = 1
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 0
+    except Exception:               # noqa: BLE001 - a callback racing the signal-handler shutdown
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,35 @@
+"""diagnostic_msgs/DiagnosticArray for the nodes (one status per node, name = node FQN)."""
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+
+def diagnostic_array(node, level, message, values, stamp=None):
+    """One-status DiagnosticArray; ``values`` is a mapping (formatted with ``str``/``%g``)."""
+    msg = DiagnosticArray()
+    msg.header.stamp = stamp if stamp is not None else node.get_clock().now().to_msg()
+    st = DiagnosticStatus(level=level, name=node.get_fully_qualified_name(), message=message,
+                          hardware_id=node.get_namespace())
+    st.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
+    msg.status = [st]
+    return msg
+
+
+def _fmt(v):
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, float):
+        return f'{v:.6g}'
+    return str(v)
+
+
+def parse(msg):
+    """{key: value string} plus 'level' and 'message' of the first status (for tests/tools)."""
+    st = msg.status[0]
+    out = {kv.key: kv.value for kv in st.values}
+    out['level'] = int.from_bytes(st.level, 'little') if isinstance(st.level, bytes) else \
+        int(st.level)
+    out['message'] = st.message
+    out['name'] = st.name
+    return out

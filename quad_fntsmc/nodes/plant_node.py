@@ -1,0 +1,173 @@
+"""plant node: the vehicle. Wrench commands in; odometry, ground truth and /clock out.
+
+The backend is chosen by the ``backend`` parameter (``sim_backend.BACKENDS``; ``mavlink`` is
+refused until the MAVLink issue lands). Real time: a wall timer at ``control_rate_hz`` applies the
+latest ``wrench_cmd`` for one control period; the vehicle is held at its initial state until the
+first command arrives. Lockstep: step k is published, the plant waits for ``wrench_cmd`` stamped
+t_k, integrates one control period and publishes step k + 1 (docs/interfaces.md, lockstep).
+"""
+
+import time
+
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from quad_fntsmc.nodes import conversions as C, diagnostics as D, qos
+from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, declare_common, run, wall_timer
+from quad_fntsmc.nodes.params import declare, warn_unknown_overrides
+from quad_fntsmc.nodes.sim_backend import BACKENDS, make_backend
+from quad_fntsmc.errors import ConfigError
+
+
+class PlantNode(Node):
+    """Simulated (or, later, bridged) vehicle."""
+
+    def __init__(self):
+        super().__init__('plant')
+        self.lockstep, scenario = declare_common(self)
+        backend = declare(self, 'backend', 'sim', f'vehicle backend, one of {sorted(BACKENDS)}',
+                          read_only=True)
+        sc = scenario
+        self.control_rate_hz = declare(self, 'control_rate_hz',
+                                       sc.control_rate_hz if sc else 500.0,
+                                       'step / odometry rate [Hz]', 1.0, 5000.0, read_only=True)
+        physics = declare(self, 'physics_rate_hz', sc.physics_rate_hz if sc else 1000.0,
+                          'physics (RK4) rate [Hz], a whole multiple of control_rate_hz',
+                          1.0, 100000.0, read_only=True)
+        ratio = physics / self.control_rate_hz
+        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            msg = f'physics_rate_hz / control_rate_hz = {ratio:g} must be a whole number >= 1'
+            raise ConfigError(msg)
+        self.publish_clock = declare(self, 'publish_clock', True, 'publish /clock (one plant per '
+                                     'graph; required in lockstep)', read_only=True)
+        self.duration_s = declare(self, 'duration_s', float(sc.duration) if sc else 0.0,
+                                  'stop after this sim time [s] (0 = run forever)', 0.0, 1e7,
+                                  read_only=True)
+        self.exit_on_finish = declare(self, 'exit_on_finish', False,
+                                      'exit (code 0) when duration_s is reached', read_only=True)
+        self.resend_s = declare(self, 'lockstep_resend_s', 0.5, 'lockstep: re-publish the step '
+                                'when no wrench_cmd came within this wall time [s]', 0.01, 60.0)
+        if self.lockstep and not self.publish_clock:
+            msg = 'lockstep: true needs publish_clock: true (the plant drives /clock)'
+            raise ConfigError(msg)
+        self.backend = make_backend(backend, self, scenario, physics)
+        warn_unknown_overrides(self)
+        self.dt_ns = int(round(1e9 / self.control_rate_hz))
+        self.n_total = int(round(self.duration_s * self.control_rate_hz)) if self.duration_s else 0
+        self.k = 0
+        self.state = 'WAITING'
+        self.wrench = None
+        self.wrench_ns = None
+        self.dropped = self.resends = self.n_sat = 0
+        self.wall0 = time.monotonic()
+        self.progress_wall = time.monotonic()
+        self.step_msgs = None
+        self.clock_pub = self.create_publisher(Clock, '/clock', qos.clock_publisher()) \
+            if self.publish_clock else None
+        self.odom_pub = self.create_publisher(Odometry, 'odom', qos.stream_publisher())
+        self.truth_pub = self.create_publisher(Odometry, 'ground_truth/odom',
+                                               qos.stream_publisher())
+        self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
+                                              qos.diagnostics_publisher())
+        self.create_subscription(WrenchStamped, 'wrench_cmd', self._on_wrench,
+                                 qos.stream_subscriber(self.lockstep))
+        if self.lockstep:
+            wall_timer(self, min(self.resend_s, 0.1), self._check_resend)
+            self._publish_step()
+        else:
+            wall_timer(self, 1.0 / self.control_rate_hz, self._on_timer)
+        wall_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+
+    # ----- time ------------------------------------------------------------------------------
+    def _stamp_ns(self):
+        if self.publish_clock:
+            return self.k * self.dt_ns
+        return self.get_clock().now().nanoseconds
+
+    # ----- stepping --------------------------------------------------------------------------
+    def _on_wrench(self, msg):
+        w = C.wrench_from_msg(msg)
+        if w is None:
+            self.dropped += 1
+            return
+        self.wrench, self.wrench_ns = w, C.stamp_ns(msg.header.stamp)
+        if self.lockstep and self.state != 'FINISHED' and self.wrench_ns == self.k * self.dt_ns:
+            self._advance()
+            if self.state != 'FINISHED':
+                self._publish_step()
+
+    def _on_timer(self):
+        if self.state == 'FINISHED':
+            return
+        if self.wrench is not None:
+            self._advance()
+        if self.state != 'FINISHED':
+            if self.wrench is None:
+                self.k += 1          # held on the ground: time runs, the vehicle does not move
+            self._publish_step()
+
+    def _advance(self):
+        thrust, torque = self.wrench
+        self.backend.step(thrust, torque, self.dt_ns * 1e-9)
+        self.n_sat += int(bool(self.backend.saturated))
+        self.k += 1
+        self.state = 'RUNNING'
+        self.progress_wall = time.monotonic()
+        if self.n_total and self.k >= self.n_total:
+            self.state = 'FINISHED'
+            self.get_logger().info(f'finished: {self.k} steps, sim time {self.k * self.dt_ns * 1e-9:.3f} s,'
+                                   f' wall {time.monotonic() - self.wall0:.2f} s')
+            self._publish_diagnostics()
+            if self.exit_on_finish:
+                raise SystemExit(0)
+
+    def _publish_step(self):
+        ns = self._stamp_ns()
+        t = ns * 1e-9
+        truth, meas = self.backend.truth(), self.backend.measure()
+        if not (truth.is_finite() and meas.is_finite()):
+            self.get_logger().error('plant state is not finite: stopping', throttle_duration_sec=2.0)
+            self.state = 'FINISHED'
+            return
+        pose_var, twist_var = self.backend.noise_variances()
+        self.step_msgs = (Clock(clock=C.time_msg(t)), C.odometry_msg(truth, t),
+                          C.odometry_msg(meas, t, pose_var, twist_var))
+        self._send()
+
+    def _send(self):
+        clock, truth, odom = self.step_msgs
+        if self.clock_pub is not None:
+            self.clock_pub.publish(clock)
+        self.truth_pub.publish(truth)
+        self.odom_pub.publish(odom)
+
+    def _check_resend(self):
+        if self.state != 'FINISHED' and self.step_msgs is not None and \
+                time.monotonic() - self.progress_wall > self.resend_s:
+            self.resends += 1
+            self.progress_wall = time.monotonic()
+            self._send()
+
+    def _publish_diagnostics(self):
+        wall = time.monotonic() - self.wall0
+        t = self.k * self.dt_ns * 1e-9
+        level = D.OK if self.state != 'WAITING' else D.WARN
+        values = {'state': self.state, 'backend': self.backend.name, 'steps': self.k,
+                  'sim_time_s': t, 'real_time_factor': t / wall if wall > 0 else 0.0,
+                  'wrench_stamp_s': self.wrench_ns * 1e-9 if self.wrench_ns is not None
+                  else float('nan'), 'dropped_nonfinite': self.dropped,
+                  'lockstep_resends': self.resends,
+                  'saturated_fraction': self.n_sat / max(self.backend.steps, 1),
+                  'lockstep': self.lockstep}
+        self.diag_pub.publish(D.diagnostic_array(self, level, self.state, values))
+
+
+def main(args=None):
+    """Entry point ``ros2 run quad_fntsmc plant``."""
+    raise SystemExit(run(PlantNode, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,199 @@
+"""position_controller node: reference + odometry in, attitude + thrust setpoint out.
+
+Thin wrapper of ``core.controllers.make_position_controller`` (docs/interfaces.md). Real time: a
+timer at ``rate_hz`` runs the loop on the latest inputs. Lockstep: the loop runs when ``odom`` and
+``reference`` with the same stamp t_k are both in; every step gets a setpoint stamped t_k (the last
+one re-stamped when the period is not due). Failsafes: HOLD, BLIND_HOLD -> BLIND_LAND.
+"""
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from std_msgs.msg import Float64
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from quad_fntsmc.core.controllers import CONTROLLER_NAMES, make_position_controller
+from quad_fntsmc.core.types import Reference
+from quad_fntsmc.core.vehicle import VehicleParams
+from quad_fntsmc.nodes import conversions as C, diagnostics as D, qos
+from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, declare_common, run, wall_timer
+from quad_fntsmc.nodes.failsafe import (ModeLog, PositionMode as M, RateMeter, Watchdog,
+                                        WatchdogClock, level_setpoint)
+from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare_vehicle,
+                                      warn_unknown_overrides)
+
+CACHE = 20
+"""Lockstep: how many stamps of each input / output are remembered (re-sends, reordering)."""
+
+RUNTIME = [
+    ('adapt', True, 'online estimation (RBFNN adaptation) enabled', None, None),
+    ('odom_timeout_s', 0.5, 'odometry older than this -> BLIND_HOLD [s] (node time)', 0.001, 60.0),
+    ('reference_timeout_s', 0.5, 'reference older than this -> HOLD [s] (node time)', 0.001, 60.0),
+    ('hold_time_s', 2.0, 'BLIND_HOLD duration before BLIND_LAND [s]', 0.0, 600.0),
+    ('land_thrust_factor', 0.9, 'BLIND_LAND thrust as a fraction of the nominal hover thrust [-]',
+     0.0, 1.0),
+    ('clock_stall_s', 1.0, 'sim clock not advancing for this wall time -> inputs stale [s]',
+     0.01, 60.0),
+]
+
+
+class PositionControllerNode(Node):
+    """Position loop of the cascade."""
+
+    def __init__(self):
+        super().__init__('position_controller')
+        self.lockstep, scenario = declare_common(self)
+        name = declare(self, 'controller', 'fntsmc_rbfnn',
+                       f'controller, one of {", ".join(CONTROLLER_NAMES)}', read_only=True)
+        self.rate_hz = declare(self, 'rate_hz', scenario.position_rate_hz if scenario else 100.0,
+                               'position loop rate [Hz] (lockstep: due every 1/rate_hz of sim '
+                               'time)', 1.0, 2000.0, read_only=True)
+        vehicle = declare_vehicle(self, scenario.controller_vehicle if scenario
+                                  else VehicleParams())
+        self.cfg = Settings(self, RUNTIME)
+        self.ctrl = make_position_controller(name, vehicle, None, self.rate_hz)
+        self.gain_params = GainParameters(self, self.ctrl)
+        warn_unknown_overrides(self)
+        self.hover = vehicle.hover_thrust
+        self.clock = WatchdogClock(self, self.cfg.clock_stall_s)
+        self.odom_wd = Watchdog(self.cfg.odom_timeout_s)
+        self.ref_wd = Watchdog(self.cfg.reference_timeout_s)
+        self.mode = ModeLog(self, M.NOMINAL)
+        self.state = self.ref = self.hold_ref = None
+        self.yaw = 0.0
+        self.sp = None
+        self.dropped = self.invalid = 0
+        self.rate = RateMeter()
+        self.period_ns = int(round(1e9 / self.rate_hz))
+        self.next_due_ns = None
+        self.odoms, self.refs, self.done = {}, {}, {}
+        self.pub = self.create_publisher(MultiDOFJointTrajectory, 'attitude_setpoint',
+                                         qos.stream_publisher())
+        self.est_pub = self.create_publisher(Vector3Stamped, '~/rbfnn/estimate',
+                                             qos.stream_publisher())
+        self.s_pub = self.create_publisher(Vector3Stamped, '~/sliding_surface',
+                                           qos.stream_publisher())
+        self.w_pub = self.create_publisher(Float64, '~/rbfnn/weight_norm', qos.stream_publisher())
+        self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
+                                              qos.diagnostics_publisher())
+        sub_qos = qos.stream_subscriber(self.lockstep)
+        self.create_subscription(Odometry, 'odom', self._on_odom, sub_qos)
+        self.create_subscription(MultiDOFJointTrajectory, 'reference', self._on_ref, sub_qos)
+        if not self.lockstep:
+            self.create_timer(1.0 / self.rate_hz, self._on_timer)
+        wall_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+
+    # ----- inputs ----------------------------------------------------------------------------
+    def _on_odom(self, msg):
+        state = C.state_from_odometry(msg)
+        if state is None:
+            self.dropped += 1
+            return
+        self.state = state
+        self.yaw = C.quaternion_yaw(state.quaternion)
+        self.odom_wd.feed(self.clock.now())
+        if self.lockstep:
+            self._lockstep(self.odoms, C.stamp_ns(msg.header.stamp), state)
+
+    def _on_ref(self, msg):
+        ref = C.reference_from_msg(msg)
+        if ref is None:
+            self.dropped += 1
+            return
+        self.ref = ref
+        self.ref_wd.feed(self.clock.now())
+        if self.lockstep:
+            self._lockstep(self.refs, C.stamp_ns(msg.header.stamp), ref)
+
+    def _lockstep(self, store, ns, value):
+        if ns in self.done:
+            self.pub.publish(self.done[ns])
+            return
+        store[ns] = value
+        for d in (self.odoms, self.refs):
+            while len(d) > CACHE:
+                d.pop(min(d))
+        if ns in self.odoms and ns in self.refs:
+            due = self.next_due_ns is None or ns >= self.next_due_ns - 1000
+            if due:
+                self.next_due_ns = (ns if self.next_due_ns is None else self.next_due_ns) + \
+                    self.period_ns
+            self._step(ns * 1e-9, ns, self.odoms[ns], self.refs[ns], compute=due)
+
+    def _on_timer(self):
+        ns = self.get_clock().now().nanoseconds
+        self._step(ns * 1e-9, ns, self.state, self.ref)
+
+    # ----- loop ------------------------------------------------------------------------------
+    def _update_mode(self):
+        now = self.clock.now()
+        self.odom_wd.timeout_s = self.cfg.odom_timeout_s
+        self.ref_wd.timeout_s = self.cfg.reference_timeout_s
+        self.clock.stall_s = self.cfg.clock_stall_s
+        if not self.odom_wd.fresh(now):
+            blind = self.mode.mode in (M.BLIND_HOLD, M.BLIND_LAND)
+            land = blind and (self.mode.mode == M.BLIND_LAND or
+                              self.mode.duration(now) >= self.cfg.hold_time_s)
+            reason = f'odometry age {self.odom_wd.age(now):.2f} s'
+            self.mode.set(M.BLIND_LAND if land else M.BLIND_HOLD, now, reason)
+        elif not self.ref_wd.fresh(now):
+            if self.mode.mode != M.HOLD:
+                src = self.ref if self.ref is not None else \
+                    Reference(self.state.position, yaw=self.yaw)
+                self.hold_ref = Reference(src.position, yaw=src.yaw)
+            self.mode.set(M.HOLD, now, f'reference age {self.ref_wd.age(now):.2f} s')
+        else:
+            self.mode.set(M.NOMINAL, now)
+        return self.mode.mode
+
+    def _step(self, t, stamp_ns, state, ref, compute=True):
+        if self.state is None:
+            return      # nothing to hold or land from before the first odometry
+        mode = self._update_mode()
+        info = None
+        if not compute and self.sp is not None:
+            sp = self.sp
+        elif mode in (M.NOMINAL, M.HOLD):
+            ref = ref if mode == M.NOMINAL else self.hold_ref
+            sp, info = self.ctrl.update(t, state, ref, adapt=bool(self.cfg.adapt))
+            self.rate.tick(t)
+        else:
+            factor = 1.0 if mode == M.BLIND_HOLD else self.cfg.land_thrust_factor
+            sp = level_setpoint(self.yaw, factor * self.hover)
+        if not sp.valid or not C.finite(sp.thrust, sp.quaternion, sp.body_rate, sp.body_accel):
+            self.invalid += 1
+            sp, info = level_setpoint(self.yaw, self.hover), None
+        self.sp = sp
+        msg = C.setpoint_msg(sp, stamp_ns * 1e-9)
+        self.pub.publish(msg)
+        if self.lockstep:
+            self.done[stamp_ns] = msg
+            while len(self.done) > CACHE:
+                self.done.pop(min(self.done))
+        if info is not None and C.finite(info.fhat, info.s, info.weight_norm):
+            self.est_pub.publish(C.vector3_msg(info.fhat, stamp_ns * 1e-9, C.WORLD_FRAME))
+            self.s_pub.publish(C.vector3_msg(info.s, stamp_ns * 1e-9, C.WORLD_FRAME))
+            self.w_pub.publish(Float64(data=float(info.weight_norm)))
+
+    def _publish_diagnostics(self):
+        mode = self._update_mode()
+        now = self.clock.now()
+        level = D.OK if mode == M.NOMINAL else (D.ERROR if mode == M.BLIND_LAND else D.WARN)
+        values = {'state': mode.value, 'controller': self.ctrl.name,
+                  'loop_rate_hz': self.rate.read(self.get_clock().now().nanoseconds * 1e-9),
+                  'odom_age_s': self.odom_wd.age(now), 'reference_age_s': self.ref_wd.age(now),
+                  'dropped_nonfinite': self.dropped, 'invalid_outputs': self.invalid,
+                  'updates': self.rate.total, 'clock_stalled': self.clock.stalled}
+        self.diag_pub.publish(D.diagnostic_array(self, level, mode.value, values))
+
+
+def main(args=None):
+    """Entry point ``ros2 run quad_fntsmc position_controller``."""
+    raise SystemExit(run(PositionControllerNode, args))
+
+
+if __name__ == '__main__':
+    main()

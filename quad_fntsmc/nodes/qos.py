@@ -1,0 +1,46 @@
+"""QoS profiles of the node graph (docs/interfaces.md, QoS).
+
+Publishers are RELIABLE with a small KEEP_LAST depth: a reliable publisher matches both reliable
+and best-effort subscribers, so ``ros2 topic echo`` and ``ros2 bag record`` work with their
+defaults. Stream subscribers are BEST_EFFORT in real time (they also accept a best-effort sensor
+source, e.g. a PX4/MAVROS bridge) and RELIABLE in lockstep, where no step may be lost.
+"""
+
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+STREAM_DEPTH = 5
+
+
+def stream_publisher():
+    """Odometry, reference, setpoint, wrench, estimates: RELIABLE, KEEP_LAST 5, VOLATILE."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def stream_subscriber(lockstep):
+    """Subscriber side of a stream: RELIABLE in lockstep, BEST_EFFORT (sensor-data-like) else."""
+    rel = ReliabilityPolicy.RELIABLE if lockstep else ReliabilityPolicy.BEST_EFFORT
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH, reliability=rel,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def command_subscriber():
+    """User commands (goal_pose, waypoints): RELIABLE, KEEP_LAST 10 (``ros2 topic pub`` default)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def clock_publisher():
+    """``/clock``: RELIABLE, KEEP_LAST 1."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def diagnostics_publisher():
+    """``diagnostics``: RELIABLE, KEEP_LAST 10."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)

@@ -1,0 +1,264 @@
+"""trajectory node: publishes the reference (docs/interfaces.md, ``reference``).
+
+The trajectory is ``kind`` with the parameters ``<kind>.<name>`` (the keyword arguments of
+``core.trajectory.make_trajectory``). Changing them at run time is validated first and rebuilt
+atomically: a minimum-jerk transfer from the current reference state to the new trajectory's
+start, then the new trajectory. ``goal_pose`` starts a minimum-jerk transfer to the pose,
+``waypoints`` a minimum-snap trajectory through the path, both from the current reference state.
+Trajectory time starts at the first published sample (in lockstep: the first ``/clock``, t = 0).
+"""
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rcl_interfaces.msg import SetParametersResult
+from rosgraph_msgs.msg import Clock
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from quad_fntsmc.core import layout as L
+from quad_fntsmc.core.trajectory import MinJerkTransfer, Waypoints, make_trajectory
+from quad_fntsmc.core.types import Reference
+from quad_fntsmc.errors import ConfigError
+from quad_fntsmc.nodes import conversions as C, diagnostics as D, qos
+from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, declare_common, run, wall_timer
+from quad_fntsmc.nodes.failsafe import RateMeter
+from quad_fntsmc.nodes.params import as_python, declare, descriptor
+
+KIND_PARAMS = {
+    'hover': {'position': [0.0, 0.0, 1.0], 'yaw': 0.0},
+    'step': {'p_from': [0.0, 0.0, 1.0], 'p_to': [1.0, 0.0, 1.0], 't_step': 1.0, 'smoothing': 0.0,
+             'yaw': 0.0},
+    'circle': {'center': [0.0, 0.0, 1.0], 'radius': 1.0, 'omega': 0.5, 'phase': 0.0,
+               'yaw_mode': 'fixed', 'yaw': 0.0},
+    'helix': {'center': [0.0, 0.0], 'z0': 1.0, 'radius': 1.0, 'omega': 0.5, 'climb_rate': 0.1,
+              'phase': 0.0, 'yaw_mode': 'fixed', 'yaw': 0.0},
+    'figure8': {'center': [0.0, 0.0, 1.0], 'amp_x': 1.0, 'amp_y': 0.5, 'amp_z': 0.0,
+                'omega': 0.5, 'yaw_mode': 'fixed', 'yaw': 0.0},
+    'waypoints': {'waypoints': [0.0, 0.0, 1.0, 1.0, 0.0, 1.0], 'durations': None, 'speed': 1.0,
+                  'min_segment_time': 0.5, 'yaws': None, 'yaw': 0.0},
+}
+"""Configurable kinds and their parameters (defaults as in core.trajectory; None = empty array;
+``waypoints.waypoints`` is flat x0, y0, z0, x1, ... [m])."""
+
+
+class _Switch:
+    """A transfer piece until ``t_switch``, then ``after`` (both core trajectories)."""
+
+    def __init__(self, transfer, after):
+        self.transfer, self.after = transfer, after
+
+    def sample(self, t):
+        return self.transfer.sample(t) if t < self.after.t0 else self.after.sample(t)
+
+
+class TrajectoryNode(Node):
+    """Reference publisher; trajectory from parameters, goal poses and paths."""
+
+    def __init__(self):
+        super().__init__('trajectory')
+        self.lockstep, scenario = declare_common(self)
+        self.rate_hz = declare(self, 'rate_hz', 100.0, 'reference publish rate in real-time mode '
+                               '[Hz] (lockstep: one sample per /clock tick)', 1.0, 2000.0,
+                               read_only=True)
+        self.goal_speed = declare(self, 'goal.max_speed', 1.0, 'peak speed of goal_pose transfers'
+                                  ' and parameter-change transfers [m/s]', 0.01, 20.0)
+        self.goal_yaw_rate = declare(self, 'goal.max_yaw_rate', 1.0, 'peak yaw rate of transfers'
+                                     ' [rad/s]', 0.01, 20.0)
+        self.path_speed = declare(self, 'path.speed', 1.0, 'mean speed along a waypoints path'
+                                  ' [m/s] (time allocation)', 0.01, 20.0)
+        self._pending = None
+        self.add_on_set_parameters_callback(self._on_set)
+        self.add_post_set_parameters_callback(self._post_set)
+        self._declare_trajectory(scenario)
+        self.trajectory = self._build(self._config())       # validates the params file
+        self.source = None
+        self.t0 = None
+        self.t_last_ns = None
+        self.current = None
+        self.dropped = 0
+        self.rate = RateMeter()
+        self.pub = self.create_publisher(MultiDOFJointTrajectory, 'reference',
+                                         qos.stream_publisher())
+        self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
+                                              qos.diagnostics_publisher())
+        self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, qos.command_subscriber())
+        self.create_subscription(Path, 'waypoints', self._on_path, qos.command_subscriber())
+        if self.lockstep:
+            self.create_subscription(Clock, '/clock', self._on_clock, 10)
+        else:
+            self.create_timer(1.0 / self.rate_hz, self._on_timer)
+        wall_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+
+    # ----- parameters --------------------------------------------------------------------------
+    def _declare_trajectory(self, scenario):
+        defaults = {k: dict(v) for k, v in KIND_PARAMS.items()}
+        kind = 'hover'
+        if scenario is not None and scenario.trajectory_kind in defaults:
+            kind = scenario.trajectory_kind
+            for name, value in scenario.trajectory_params.items():
+                if name in defaults[kind]:
+                    defaults[kind][name] = np.asarray(value, dtype=float).reshape(-1).tolist() \
+                        if not isinstance(value, (int, float, str)) else value
+        self.declare_parameter('kind', kind, descriptor(
+            f'trajectory kind, one of {sorted(KIND_PARAMS)}; its parameters are <kind>.<name>'))
+        for k, params in defaults.items():
+            for name, value in params.items():
+                text = f'{k} trajectory parameter {name!r} (core.trajectory, SI units, ENU)'
+                if value is None:
+                    self.declare_parameter(f'{k}.{name}', Parameter.Type.DOUBLE_ARRAY,
+                                           descriptor(text))
+                elif isinstance(value, str):
+                    self.declare_parameter(f'{k}.{name}', value, descriptor(text))
+                else:
+                    value = [float(v) for v in value] if isinstance(value, list) else float(value)
+                    self.declare_parameter(f'{k}.{name}', value,
+                                           descriptor(text, dynamic_typing=True))
+
+    def _config(self, overrides=None):
+        """(kind, params) from the current parameter values and ``overrides`` {name: value}."""
+        overrides = overrides or {}
+        get = (lambda n: overrides[n] if n in overrides else self.get_parameter(n).value)
+        kind = get('kind')
+        if kind not in KIND_PARAMS:
+            msg = f'kind: {kind!r} is not one of {sorted(KIND_PARAMS)}'
+            raise ConfigError(msg)
+        params = {}
+        for name in KIND_PARAMS[kind]:
+            value = get(f'{kind}.{name}')
+            if value is None:
+                continue
+            value = as_python(value)
+            if name == 'waypoints':
+                value = np.asarray(value, dtype=float)
+                if value.size % 3:
+                    msg = f'{kind}.waypoints: {value.size} values is not a multiple of 3 (x, y, z)'
+                    raise ConfigError(msg)
+                value = value.reshape(-1, 3)
+            params[name] = value
+        return kind, params
+
+    @staticmethod
+    def _build(config, t0=0.0):
+        kind, params = config
+        try:
+            return make_trajectory(kind, **params, t0=t0)
+        except (ConfigError, TypeError, ValueError) as exc:
+            msg = f'trajectory {kind}: {exc}'
+            raise ConfigError(msg) from None
+
+    def _on_set(self, params):
+        mine = {p.name: p.value for p in params if p.name == 'kind' or
+                p.name.split('.')[0] in KIND_PARAMS}
+        if not mine or not hasattr(self, 'trajectory'):
+            return SetParametersResult(successful=True)
+        try:
+            config = self._config(mine)
+            self._build(config)
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._pending = config
+        return SetParametersResult(successful=True)
+
+    def _post_set(self, params):
+        for p in params:
+            if p.name in ('goal.max_speed', 'goal.max_yaw_rate', 'path.speed'):
+                setattr(self, {'goal.max_speed': 'goal_speed', 'goal.max_yaw_rate':
+                               'goal_yaw_rate', 'path.speed': 'path_speed'}[p.name], p.value)
+        if self._pending is None:
+            return
+        config, self._pending = self._pending, None
+        if self.current is None:
+            self.trajectory = self._build(config)
+            return
+        t = self.t_last_ns * 1e-9
+        start = self._build(config).sample(0.0)
+        transfer = self._transfer(start[L.RP], start[L.RYAW], t)
+        self.trajectory = self._build(config, t0=t + transfer.duration)
+        self.source = _Switch(transfer, self.trajectory)
+        self.get_logger().info(f'trajectory changed to {config[0]}, transfer '
+                               f'{transfer.duration:.2f} s')
+
+    def _transfer(self, goal, yaw, t):
+        return MinJerkTransfer.from_reference(self.current, goal, float(yaw), t0=t,
+                                              max_speed=self.goal_speed,
+                                              max_yaw_rate=self.goal_yaw_rate)
+
+    # ----- inputs --------------------------------------------------------------------------
+    def _on_goal(self, msg):
+        p = msg.pose.position
+        goal = np.array([p.x, p.y, p.z])
+        q = C._arr4(msg.pose.orientation)
+        if not C.finite(goal, q) or msg.header.frame_id not in ('', 'odom', 'map'):
+            self.dropped += 1
+            self.get_logger().warning(f'goal_pose dropped (non-finite or frame '
+                                      f'{msg.header.frame_id!r} not odom/map)')
+            return
+        if self.current is None:
+            self.get_logger().warning('goal_pose before the first reference: ignored')
+            return
+        yaw = C.quaternion_yaw(q) if np.linalg.norm(q) > 1e-9 else self.current[L.RYAW]
+        self.source = self._transfer(goal, yaw, self.t_last_ns * 1e-9)
+        self.get_logger().info(f'goal_pose {goal.round(3).tolist()} yaw {yaw:.2f}: transfer '
+                               f'{self.source.duration:.2f} s')
+
+    def _on_path(self, msg):
+        pts = np.array([[s.pose.position.x, s.pose.position.y, s.pose.position.z]
+                        for s in msg.poses]).reshape(-1, 3)
+        quats = np.array([C._arr4(s.pose.orientation) for s in msg.poses]).reshape(-1, 4)
+        if len(pts) == 0 or not C.finite(pts, quats) or self.current is None:
+            self.dropped += 1
+            self.get_logger().warning('waypoints dropped (empty, non-finite or before start)')
+            return
+        yaws = [C.quaternion_yaw(q) if np.linalg.norm(q) > 1e-9 else self.current[L.RYAW]
+                for q in quats]
+        try:
+            self.source = Waypoints.from_reference(self.current, pts, yaws=yaws,
+                                                   t0=self.t_last_ns * 1e-9,
+                                                   speed=self.path_speed)
+        except ConfigError as exc:
+            self.dropped += 1
+            self.get_logger().warning(f'waypoints rejected: {exc}')
+            return
+        self.get_logger().info(f'waypoints: {len(pts)} points, {self.source.duration:.2f} s')
+
+    # ----- output --------------------------------------------------------------------------
+    def _on_clock(self, msg):
+        self._publish(C.stamp_ns(msg.clock))
+
+    def _on_timer(self):
+        self._publish(self.get_clock().now().nanoseconds)
+
+    def _publish(self, t_ns):
+        t = t_ns * 1e-9
+        if self.source is None:
+            self.t0 = t
+            self.trajectory = self._build(self._config(), t0=t)
+            self.source = self.trajectory
+        r = self.source.sample(t) if t_ns != self.t_last_ns else self.current
+        if not C.finite(r):
+            self.dropped += 1
+            return
+        self.current, self.t_last_ns = r, t_ns
+        self.rate.tick(t)
+        self.pub.publish(C.reference_msg(Reference.from_array(r), t))
+
+    def _publish_diagnostics(self):
+        t = self.get_clock().now().nanoseconds * 1e-9
+        values = {'kind': self.get_parameter('kind').value, 'loop_rate_hz': self.rate.read(t),
+                  'updates': self.rate.total, 'dropped_nonfinite': self.dropped,
+                  'trajectory_time_s': (t - self.t0) if self.t0 is not None else math.nan,
+                  'source': type(self.source).__name__}
+        self.diag_pub.publish(D.diagnostic_array(self, D.OK, 'NOMINAL', values))
+
+
+def main(args=None):
+    """Entry point ``ros2 run quad_fntsmc trajectory``."""
+    raise SystemExit(run(TrajectoryNode, args))
+
+
+if __name__ == '__main__':
+    main()

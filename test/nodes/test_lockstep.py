@@ -1,0 +1,64 @@
+"""Lockstep: the four node processes reproduce the offline simulator (core.sim.run)."""
+
+import numpy as np
+from nav_msgs.msg import Odometry
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from conftest import write_params
+
+from quad_fntsmc.core import sim
+from quad_fntsmc.core.scenarios import get_scenario
+from quad_fntsmc.nodes.conversions import reference_from_msg, stamp_ns
+
+DURATION_S = 12.0   # helix_disturbed: disturbances from t = 10 s, figures from t = 5 s
+NODES = ('trajectory_node', 'position_controller_node', 'attitude_controller_node')
+
+LOCKSTEP = """
+/**:
+  ros__parameters:
+    lockstep: true
+    scenario: helix_disturbed
+    use_sim_time: true
+/**/plant:
+  ros__parameters:
+    use_sim_time: false
+    duration_s: {duration}
+    exit_on_finish: true
+"""
+
+
+def test_lockstep_graph_matches_offline_simulator(launch, probe, tmp_path):
+    """rmse_position_m through the graph is within 10 % of the offline run (same duration)."""
+    ns = '/ls1'
+    probe.record(Odometry, f'{ns}/ground_truth/odom')
+    probe.record(MultiDOFJointTrajectory, f'{ns}/reference')
+    params = write_params(tmp_path, LOCKSTEP.format(duration=DURATION_S))
+    from conftest import CONFIG
+    for module in NODES:
+        launch(module, ns, (CONFIG, params))
+    plant = launch('plant_node', ns, (CONFIG, params))
+    assert plant.wait(180.0) == 0, plant.output()[-3000:]
+    assert probe.wait_for(lambda: len(probe.get(f'{ns}/reference')) >= 5500, 10.0)
+
+    truth = {stamp_ns(m.header.stamp): m.pose.pose.position for m in
+             probe.get(f'{ns}/ground_truth/odom')}
+    refs = {stamp_ns(m.header.stamp): reference_from_msg(m) for m in probe.get(f'{ns}/reference')}
+    keys = sorted(k for k in truth if k in refs and k >= 5_000_000_000)
+    err = [np.linalg.norm([truth[k].x - refs[k].position[0], truth[k].y - refs[k].position[1],
+                           truth[k].z - refs[k].position[2]]) for k in keys]
+    rmse_graph = float(np.sqrt(np.mean(np.square(err))))
+
+    sc = get_scenario('helix_disturbed').with_(duration=DURATION_S)
+    offline = sim.run(sc, 'fntsmc_rbfnn')
+    rmse_offline = offline.metrics['rmse_position_m']
+    n_expected = int(round((DURATION_S - 5.0) * sc.control_rate_hz))
+    assert len(keys) >= 0.98 * n_expected, (len(keys), n_expected)
+    assert abs(rmse_graph - rmse_offline) <= 0.1 * rmse_offline, (rmse_graph, rmse_offline)
+    # same flight, sample by sample (the graph runs the same kernels on the same inputs)
+    t_log = np.round(offline.log['t'] * 1e9).astype(np.int64)
+    pos_log = dict(zip(t_log.tolist(), offline.log['position']))
+    devs = [(k, np.linalg.norm(pos_log[k] - [truth[k].x, truth[k].y, truth[k].z]))
+            for k in sorted(truth) if k in pos_log]
+    dev = max(d for _k, d in devs)
+    first = next(((k, d) for k, d in devs if d > 1e-6), None)
+    assert dev < 1e-3, (dev, first, len(truth), rmse_graph, rmse_offline)
