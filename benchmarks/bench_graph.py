@@ -130,9 +130,39 @@ def _rate(samples):
     return (arr.size - 1) / ((arr[-1] - arr[0]) * 1e-9), float(np.percentile(gaps, 99) * 1e3)
 
 
+def odom_to_wrench_latency(odom, wrench):
+    """Latencies [ms] from each odometry stamp to the arrival of the wrench that answers it.
+
+    ``odom``, ``wrench``: lists of (arrival ns, stamp ns). When the wrenches carry the stamp of
+    the odometry they were computed from (docs/interfaces.md), the answer is the first wrench
+    with that stamp (``method='stamp'``). Otherwise (a timer-stamped wrench) it is the first
+    wrench stamped at or after the odometry stamp (``method='next'``, includes the timer phase).
+    """
+    o_st = np.unique(np.array([s for _a, s in odom], dtype=np.int64))
+    w = np.array(wrench, dtype=np.int64).reshape(-1, 2)
+    if o_st.size == 0 or w.shape[0] == 0:
+        return np.zeros(0), 'none'
+    w_arr, w_st = w[:, 0], w[:, 1]
+    idx = np.clip(np.searchsorted(o_st, w_st), 1, o_st.size - 1)
+    nearest = np.minimum(np.abs(o_st[idx] - w_st), np.abs(o_st[idx - 1] - w_st))
+    exact = nearest < 2_000  # float-seconds stamps lose a few hundred ns
+    if exact.mean() > 0.5:
+        first = {}
+        for arrival, stamp, ok in zip(w_arr, w_st, exact):
+            if ok:
+                key = o_st[np.argmin(np.abs(o_st - stamp))]
+                first.setdefault(int(key), int(arrival))
+        return np.array([(a - s) * 1e-6 for s, a in first.items()]), 'stamp'
+    order = np.argsort(w_st, kind='stable')
+    w_arr, w_st = w_arr[order], w_st[order]
+    j = np.searchsorted(w_st, o_st)
+    ok = j < w_st.size
+    return (w_arr[j[ok]] - o_st[ok]) * 1e-6, 'next'
+
+
 def bench_real_time(args):
     """Real-time graph: achieved loop rates and odom-to-wrench latency."""
-    cfg = _config(args, lockstep=False)
+    cfg = _config(args, lockstep=False, scenario=args.rt_scenario)
     topics = {'odom': 'nav_msgs/msg/Odometry', 'wrench_cmd': 'geometry_msgs/msg/WrenchStamped',
               'attitude_setpoint': 'trajectory_msgs/msg/MultiDOFJointTrajectory'}
     probe = Probe(topics, diagnostics=True)
@@ -152,12 +182,7 @@ def bench_real_time(args):
     att_rate, att_gap99 = _rate(probe.samples['wrench_cmd'])
     pos_rate, pos_gap99 = _rate(probe.samples['attitude_setpoint'])
     odom_rate, _ = _rate(probe.samples['odom'])
-    first = {}
-    for arrival, stamp in probe.samples['wrench_cmd']:
-        first.setdefault(stamp, arrival)
-    odom_stamps = {s for _a, s in probe.samples['odom']}
-    lat = np.array([(a - s) * 1e-6 for s, a in first.items() if s in odom_stamps])
-    answered = lat.size / max(len(odom_stamps), 1)
+    lat, method = odom_to_wrench_latency(probe.samples['odom'], probe.samples['wrench_cmd'])
     diag_rates = {name.strip('/'): values.get('loop_rate_hz')
                   for name, values in probe.diag.items()}
     return {
@@ -167,13 +192,14 @@ def bench_real_time(args):
         'latency_p50_ms': float(np.percentile(lat, 50)) if lat.size else float('nan'),
         'latency_p99_ms': float(np.percentile(lat, 99)) if lat.size else float('nan'),
         'latency_max_ms': float(lat.max()) if lat.size else float('nan'),
-        'odom_answered_fraction': answered, 'diagnostics_loop_rate_hz': diag_rates,
+        'latency_method': method, 'latency_samples': int(lat.size),
+        'diagnostics_loop_rate_hz': diag_rates,
     }
 
 
 def bench_lockstep_clock_only(args):
     """Lockstep graph with a /clock-only probe: sim time per wall time."""
-    cfg = _config(args, lockstep=True)
+    cfg = _config(args, lockstep=True, scenario=args.scenario)
     probe = Probe({'/clock': 'rosgraph_msgs/msg/Clock'})
     group = _start_graph(cfg)
     try:
@@ -202,8 +228,8 @@ def bench_lockstep_launch(args):
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def _config(args, lockstep):
-    ns = argparse.Namespace(params=args.params, namespace='/', scenario=args.scenario,
+def _config(args, lockstep, scenario):
+    ns = argparse.Namespace(params=args.params, namespace='/', scenario=scenario,
                             controller=args.controller, duration=1e6, lockstep=lockstep)
     return launcher.resolve_config(ns)
 
@@ -215,7 +241,9 @@ def _row(name, value, target, ok):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument('--scenario', default='helix')
+    p.add_argument('--scenario', default='helix', help='lockstep runs (1 kHz physics)')
+    p.add_argument('--rt-scenario', default=None,
+                   help='real-time run (default: none, the params file: 500/100 Hz loops)')
     p.add_argument('--controller', default='fntsmc_rbfnn')
     p.add_argument('--params', default=None)
     p.add_argument('--rt-seconds', type=float, default=10.0, help='real-time measuring window')
@@ -238,7 +266,9 @@ def main(argv=None):
     if args.json:
         print(json.dumps(results, default=str))
         return 0
-    print(f'\nnode graph timing ({args.scenario}, {args.controller}; {os.cpu_count()} CPUs)')
+    load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan')
+    print(f'\nnode graph timing (real time: {args.rt_scenario or "params file"}, lockstep: '
+          f'{args.scenario}; {args.controller}; {os.cpu_count()} CPUs, load {load:.1f})')
     print(f'| {"figure":38s} | {"value":>14s} | {"target":>12s} | {"met":>4s} |')
     print(f'|{"-" * 40}|{"-" * 16}|{"-" * 14}|{"-" * 6}|')
     rt = results.get('real_time')
@@ -254,8 +284,8 @@ def main(argv=None):
         _row('odom -> wrench latency p99 [ms]', f'{rt["latency_p99_ms"]:.3f}',
              f'<= {LATENCY_P99_TARGET_MS:g}', rt['latency_p99_ms'] <= LATENCY_P99_TARGET_MS)
         _row('odom -> wrench latency max [ms]', f'{rt["latency_max_ms"]:.3f}', '', None)
-        _row('odom messages answered by a wrench', f'{rt["odom_answered_fraction"]:.3f}', '',
-             None)
+        _row('latency method (stamp|next), samples', f'{rt["latency_method"]} '
+             f'{rt["latency_samples"]}', '', None)
         for name, rate in sorted(rt['diagnostics_loop_rate_hz'].items()):
             _row(f'diagnostics loop_rate_hz {name}'[:38], str(rate), '', None)
     ck = results.get('lockstep_clock_probe')

@@ -215,6 +215,7 @@ class RunConfig:
     metric_start_s: float
     vehicle: object  # core.vehicle.VehicleParams of the plant (mixer saturation figure)
     trajectory_kind: Optional[str] = None  # the scenario's (overrides a kind in the params file)
+    control_rate_hz: float = 500.0  # plant steps per sim second (lockstep completeness check)
 
 
 def normalize_namespace(ns):
@@ -283,7 +284,9 @@ def resolve_config(args):
         scenario=scenario_name, controller=controller, duration_s=float(duration),
         lockstep=lockstep, metric_start_s=scenario.metric_start if scenario else 5.0,
         vehicle=scenario.vehicle if scenario else VehicleParams(),
-        trajectory_kind=scenario.trajectory_kind if scenario else None)
+        trajectory_kind=scenario.trajectory_kind if scenario else None,
+        control_rate_hz=float(scenario.control_rate_hz if scenario else _node_section(
+            data, 'plant').get('control_rate_hz', 500.0)))
 
 
 def _fmt(value):
@@ -600,6 +603,17 @@ def _run(cfg, args, overrides_file):
         if wall > 0 else None
     result['lockstep'] = cfg.lockstep
     result['samples'] = int(log['t'].size)
+    warnings = []
+    expected = int(round(cfg.duration_s * cfg.control_rate_hz)) if cfg.lockstep else 0
+    if expected and log['t'].size < expected and code == EXIT_OK:
+        first = float(log['t'][0]) if log['t'].size else cfg.duration_s
+        warnings.append(f'{expected - log["t"].size} of {expected} control steps not seen '
+                        f'(first at t = {first:.3f} s: the monitor discovered the plant late)')
+        if first > cfg.metric_start_s:
+            warnings.append('the figures miss part of their window (t >= metric_start)')
+    for text in warnings:
+        _log(f'warning: {text}')
+    result['warnings'] = warnings
     result['messages'] = capture.counts()
     result['nodes'] = [{'name': c.name, 'pid': c.pid, 'exit_code': exit_codes.get(c.name)}
                        for c in children]

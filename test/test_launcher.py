@@ -405,7 +405,15 @@ def test_lockstep_hover_json_record_and_plot(ros_env, tmp_path):
                   '/wrench_cmd', '/clock', '/position_controller/rbfnn/estimate',
                   '/attitude_controller/rbfnn/estimate'):
         assert counts.get(topic, 0) > 0, (topic, counts)
-    assert counts['/ground_truth/odom'] >= 6.0 * 500 * 0.99  # lockstep: every step received
+    # lockstep: every step of the metric window [5, 6) s is in the bag (the monitor may miss the
+    # first steps while it discovers the plant: see the 'warnings' of the result)
+    from rosbags.rosbag2 import Reader
+    with Reader(bag) as reader:
+        conns = [c for c in reader.connections if c.topic == '/ground_truth/odom']
+        window = {stamp for _c, stamp, _d in reader.messages(connections=conns)
+                  if 5_000_000_000 <= stamp < 6_000_000_000}
+    assert len(window) == 500
+    assert result['samples'] >= 500 and isinstance(result['warnings'], list)
 
 
 @needs_nodes
