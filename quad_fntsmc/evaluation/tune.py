@@ -513,21 +513,24 @@ def main_cli(args):
     veh_text = (f'{vehicle.mass:g} kg, inertia {list(vehicle.inertia)}, T/W '
                 f'{vehicle.thrust_to_weight:.2f} ({args.vehicle})' if vehicle else
                 'each scenario\'s own vehicle')
+    wind = args.wind if args.wind is not None else 'scenario'
+    p95_start = [round(x, 5) for x in res.start_parts['p95_rmse_m']]
     header = '\n'.join([
         f'Gains tuned by `quad-fntsmc tune` for controller {args.controller}.',
         'ROS 2 params file: --ros-args --params-file THIS (position_controller and '
         'attitude_controller sections);',
-        'core: make_controller(name, vehicle, gains=quad_fntsmc.evaluation.tune.load_tuned(THIS)).',
+        'core: make_controller(name, vehicle, '
+        'gains=quad_fntsmc.evaluation.tune.load_tuned(THIS)).',
         f'scenarios: {",".join(scen)}',
         f'vehicle: {veh_text}',
         f'samples per scenario: {args.samples}, seed {args.seed}, mass +-{args.mass_error:.0%}, '
-        f'inertia +-{args.inertia_error:.0%}, wind {args.wind if args.wind is not None else "scenario"}, '
+        f'inertia +-{args.inertia_error:.0%}, wind {wind}, '
         f'duration {args.duration if args.duration else "scenario"}',
         f'budget {args.budget}: {res.evaluations} evaluations in {res.wall_time_s:.0f} s',
         f'cost (mean over scenarios of p95 RMSE + {CHATTER_WEIGHT:g} x chattering, + '
         f'{FAIL_WEIGHT:g} x failure fraction) [m]:',
         f'  start {res.start_cost:.6g}, tuned {res.best_cost:.6g}',
-        f'  p95 RMSE per scenario [m]: start {[round(x, 5) for x in res.start_parts["p95_rmse_m"]]}, '
+        f'  p95 RMSE per scenario [m]: start {p95_start}, '
         f'tuned {[round(x, 5) for x in res.best_parts["p95_rmse_m"]]}',
         f'  failures: start {res.start_parts["failures"]}/{res.start_parts["runs"]}, '
         f'tuned {res.best_parts["failures"]}/{res.best_parts["runs"]}',

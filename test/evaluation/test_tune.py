@@ -24,7 +24,7 @@ def _in_range(spec, value):
 
 @pytest.fixture(scope='module')
 def tiny():
-    """A small problem (one short scenario, two sampled runs) and a 16-evaluation tuning (two generations)."""
+    """A small problem (one short scenario, two sampled runs), 16 evaluations (2 generations)."""
     problem = tn.make_problem('fntsmc_rbfnn', ['step'], samples=2, seed=3, duration=5.0)
     start_cost, _ = problem.cost(None)
     result = tn.tune(problem, budget=16, seed=1)
