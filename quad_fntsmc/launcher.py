@@ -20,6 +20,7 @@ Exit codes: 0 done, 1 a node died or the graph stalled, 2 bad arguments/config, 
 
 import argparse
 import collections
+import contextlib
 import datetime
 import json
 import math
@@ -62,14 +63,15 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 _DIE_WITH_PARENT = (
     'import ctypes, os, signal, sys\n'
     'try:\n'
-    '    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)\n'
+    '    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)\n'
     'except (OSError, AttributeError):\n'
     '    pass\n'
     'if os.getppid() != int(sys.argv[1]):\n'
     '    os._exit(1)\n'
     'os.execv(sys.argv[2], sys.argv[2:])\n')
-"""Tiny exec wrapper: ``PR_SET_PDEATHSIG`` (SIGTERM when the launcher dies, kept across exec),
-then exec the node in the same process. Used instead of ``preexec_fn``, which is unsafe in a
+"""Tiny exec wrapper: ``PR_SET_PDEATHSIG`` (SIGKILL when the launcher dies, kept across exec),
+then exec the node in the same process. SIGKILL, not SIGTERM: this only fires when the launcher
+itself was killed outright, and a node that hangs on SIGTERM must not survive as an orphan. Used instead of ``preexec_fn``, which is unsafe in a
 process that already runs threads (the DDS threads of the monitor)."""
 
 
@@ -657,6 +659,27 @@ def _print_human(result):
         print(f'{"error":22s} {result["error"]}')
 
 
+@contextlib.contextmanager
+def _stdout_to_stderr(active):
+    """While active, file descriptor 1 points at stderr, so stdout carries only the JSON."""
+    if not active:
+        yield
+        return
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:
+        yield
+        return
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def main(argv=None):
     """Entry point of ``quad-fntsmc launch`` (argv without the ``launch`` word)."""
     args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
@@ -665,7 +688,8 @@ def main(argv=None):
     except QuadFntsmcError as exc:
         print(f'quad-fntsmc launch: error: {exc}', file=sys.stderr)
         return EXIT_USAGE
-    code, result = run(cfg, args)
+    with _stdout_to_stderr(args.json):  # C-level logs (Fast DDS writes to fd 1) stay off it
+        code, result = run(cfg, args)
     if args.json:
         print(json.dumps(_finite_or_none(result), allow_nan=False), flush=True)
     else:
