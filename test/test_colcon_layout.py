@@ -211,7 +211,12 @@ def test_installed_node_starts_and_stops_on_sigint(install, node_env, graph_prob
             f'{node} never appeared in the ROS graph within {START_TIMEOUT_S:.0f} s:\n'
             f'{log.read_text()[-3000:]}')
         proc.send_signal(signal.SIGINT)
-        rc = proc.wait(timeout=STOP_TIMEOUT_S)
+        try:
+            rc = proc.wait(timeout=STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            rc = None
+        assert rc is not None, (f'{node} still running {STOP_TIMEOUT_S:g} s after SIGINT:\n'
+                                f'{log.read_text()[-3000:]}')
     finally:
         if proc.poll() is None:
             proc.kill()
