@@ -11,7 +11,7 @@ position:
     sigma: [0.05, 0.05, 0.05]    # [m] C1 patch half-width, eq. (9) [5.2]
     k1: [2.0, 2.0, 2.0]          # [1/s] linear reaching gain [5.2]
     k2: [1.0, 1.0, 1.0]          # [(m/s)^(1-rho)/s] power reaching gain [5.2]
-    rho: [0.5, 0.5, 0.5]         # [-] reaching exponent [5.2]
+    rho: [0.8, 0.8, 0.8]         # [-] reaching exponent [tuned: 0.5 (5.2) makes the discrete-time s^[rho] term limit-cycle at 500 Hz: ~25x the torque TV of rho 0.8 on figure8, same RMSE]
     k_s: [0.0, 0.0, 0.0]         # [m/s^2] robust tanh term, off (hurts with noise) [5.2]
     eps_b: [0.05, 0.05, 0.05]    # [m/s] tanh boundary layer (unused while k_s = 0) [5.2]
   rbfnn:
@@ -23,6 +23,7 @@ position:
     gamma: [20.0, 20.0, 20.0]    # [(m/s^2)/(m/s)/s] learning rate [5.2]
     sigma_w: [0.05, 0.05, 0.05]  # [1/s] sigma-modification leakage [5.2]
     w_max: [30.0, 30.0, 30.0]    # [m/s^2] weight norm bound [5.2]
+    s_norm: [0.5, 0.5, 0.5]      # [m/s] normalised adaptation (fntsmc.py doc) [tuned: 0.1 cannot learn the mass error, none lets 20 % of figure8_wind MC runs fly away]
   limits:
     tilt_max: 0.6108652381980153 # [rad] 35 deg [5.2]
     thrust_min: 0.15             # [-] of nominal max thrust (~0.3 g specific thrust at T/W 2) [5.2]
@@ -34,7 +35,7 @@ attitude:
     sigma: [0.02, 0.02, 0.02]    # [rad] C1 patch half-width [5.2]
     k1: [15.0, 15.0, 15.0]       # [1/s] linear reaching gain [5.2]
     k2: [5.0, 5.0, 5.0]          # [(rad/s)^(1-rho)/s] power reaching gain [5.2]
-    rho: [0.5, 0.5, 0.5]         # [-] reaching exponent [5.2]
+    rho: [0.8, 0.8, 0.8]         # [-] reaching exponent [tuned: 0.5 (5.2) makes the discrete-time s^[rho] term limit-cycle at 500 Hz: ~25x the torque TV of rho 0.8 on figure8, same RMSE]
     k_s: [0.0, 0.0, 0.0]         # [rad/s^2] robust tanh term, off [5.2]
     eps_b: [0.05, 0.05, 0.05]    # [rad/s] tanh boundary layer [5.2]
   rbfnn:
@@ -46,6 +47,7 @@ attitude:
     gamma: [200.0, 200.0, 200.0] # [(rad/s^2)/(rad/s)/s] learning rate [5.2]
     sigma_w: [0.05, 0.05, 0.05]  # [1/s] leakage [5.2]
     w_max: [300.0, 300.0, 300.0] # [rad/s^2] weight norm bound [5.2]
+    s_norm: [0.5, 0.5, 0.5]      # [rad/s] normalised adaptation [tuned with the position value]
   command_filter:
     omega_n: 40.0                # [rad/s] Theta_d filter natural frequency [5.2]
     zeta: 0.9                    # [-] [5.2]

@@ -26,6 +26,13 @@ because the cascade commands up to 35 deg tilt where the small-angle form loses 
 couples the axes; Omega x I Omega is compensated explicitly so -Gamma(Omega) is dropped (3.4).
 F_hat therefore estimates the lumped disturbance in Euler-acceleration coordinates (rad/s^2).
 
+Normalised adaptation [PROPOSED, ours]: each net learns from ``s / (1 + (s/s_norm)^2)`` instead
+of ``s`` in the update of algorithm.md 4 (a normalised-gradient law). Near the manifold
+(|s| << s_norm) it is the plain law; in a large transient (a reference that starts moving while
+the vehicle is at rest, |s| ~ 1 m/s) the learning rate stays bounded, so the net does not absorb
+the reaching transient as a "disturbance". Without it, 20 % of the 1000 figure8_wind Monte Carlo
+runs (heavier vehicle, wind) flew away; with it, none (docs/results.md).
+
 Adaptation freeze (P8): a channel's net does not learn while that channel is clamped (position:
 bitmask of limit_acceleration, 1 -> x and y, 2 -> z; attitude: per-axis torque clip or the mixer
 feasibility reduction) or while meas[ADAPT] == 0 or the incoming setpoint is invalid.
@@ -45,7 +52,7 @@ from quad_fntsmc.core.setpoint import acceleration_to_attsp, limit_acceleration
 from quad_fntsmc.errors import ConfigError
 
 # ---------------------------------------------------------------------------------------------
-# params layout (both halves share the first 48 entries; 3-vectors are per axis)
+# params layout (both halves share the first COMMON_SIZE entries; 3-vectors are per axis)
 K_ALPHA = 0      # alpha (3) [-]
 K_BETA = 3       # beta (3) [1/s * unit^(1-alpha)]
 K_SIGMA = 6      # sigma (3) [m or rad]
@@ -64,27 +71,28 @@ R_C2 = 36        # input scale of e_dot (3)
 R_GAM = 39       # learning rate Gamma (3)
 R_SIGW = 42      # leakage sigma_w (3) [1/s]
 R_WMAX = 45      # weight norm bound (3)
-COMMON_SIZE = 48
+R_SNORM = 48     # adaptation normalisation s_n (3) [m/s or rad/s]
+COMMON_SIZE = 51
 # position half
-PP_MASS = 48     # nominal mass [kg]
-PP_G = 49        # gravity [m/s^2]
-PP_TILT = 50     # tilt limit [rad]
-PP_AMIN = 51     # minimum specific thrust [m/s^2]
-PP_AMAX = 52     # maximum specific thrust [m/s^2]
-PP_HOVER = 53    # nominal hover thrust [N]
-POSITION_PARAM_SIZE = 54
+PP_MASS = 51     # nominal mass [kg]
+PP_G = 52        # gravity [m/s^2]
+PP_TILT = 53     # tilt limit [rad]
+PP_AMIN = 54     # minimum specific thrust [m/s^2]
+PP_AMAX = 55     # maximum specific thrust [m/s^2]
+PP_HOVER = 56    # nominal hover thrust [N]
+POSITION_PARAM_SIZE = 57
 # attitude half
-PA_INERTIA = 48  # nominal Ixx, Iyy, Izz [kg m^2]
-PA_WN = 51       # command filter natural frequency [rad/s]
-PA_ZETA = 52     # command filter damping [-]
-PA_FF = 53       # scale of the Theta_d_ddot feed-forward [0, 1]
-PA_TAU = 54      # torque limits (3) [N m]
-PA_AINV = 57     # nominal allocation inverse (4x4 row major): f = Ainv [T, tau]
-PA_FMIN = 73     # rotor thrust min [N]
-PA_FMAX = 74     # rotor thrust max [N]
-PA_HOVER = 75    # nominal hover thrust [N]
-PA_TMAX = 76     # collective thrust max [N]
-ATTITUDE_PARAM_SIZE = 77
+PA_INERTIA = 51  # nominal Ixx, Iyy, Izz [kg m^2]
+PA_WN = 54       # command filter natural frequency [rad/s]
+PA_ZETA = 55     # command filter damping [-]
+PA_FF = 56       # scale of the Theta_d_ddot feed-forward [0, 1]
+PA_TAU = 57      # torque limits (3) [N m]
+PA_AINV = 60     # nominal allocation inverse (4x4 row major): f = Ainv [T, tau]
+PA_FMIN = 76     # rotor thrust min [N]
+PA_FMAX = 77     # rotor thrust max [N]
+PA_HOVER = 78    # nominal hover thrust [N]
+PA_TMAX = 79     # collective thrust max [N]
+ATTITUDE_PARAM_SIZE = 80
 
 # mem layout
 M_INIT = 0                      # 0 at reset -> first call
@@ -131,6 +139,8 @@ def _channel(i, e, e_dot, acc_ff, params, mem, woff):
 def _learn(i, e, e_dot, s, dt, params, mem, woff):
     """RBFNN update of channel i (algorithm.md 4); returns the channel's squared weight norm."""
     n = int(params[R_N])
+    sn = params[R_SNORM + i]
+    s = s / (1.0 + (s / sn) * (s / sn))      # normalised gradient: bounded rate in transients
     w = rbf.update(e, e_dot, s, dt, params[R_C1 + i], params[R_C2 + i], n, params[R_B],
                    params[R_GAM + i], params[R_SIGW + i], params[R_WMAX + i], mem, woff)
     return w * w
@@ -455,6 +465,8 @@ def _rbfnn_group(unit, angle):
         GainSpec('sigma_w', 0.0, _BIG, 'sigma-modification leakage [1/s]', size=3),
         GainSpec('w_max', 0.0, _BIG, f'weight norm bound (projection) [{unit}]', size=3,
                  low_open=True),
+        GainSpec('s_norm', 0.0, _BIG, f'adaptation normalisation: learn from s/(1+(s/s_norm)^2) '
+                 f'[{e_unit}/s]', size=3, low_open=True),
     ))
 
 
@@ -556,6 +568,7 @@ def _pack_common(gains, p):
     p[R_GAM:R_GAM + 3] = r['gamma']
     p[R_SIGW:R_SIGW + 3] = r['sigma_w']
     p[R_WMAX:R_WMAX + 3] = r['w_max']
+    p[R_SNORM:R_SNORM + 3] = r['s_norm']
 
 
 def _validated(groups, gains):

@@ -79,7 +79,7 @@ def test_hover_equilibrium_numbers():
 
 
 def test_position_law_numbers_1m_x_error():
-    """e_x = +1 m at rest: s = beta = 1.5, u_x = -k1 s - k2 sqrt(s) = -3 - sqrt(1.5)."""
+    """e_x = +1 m at rest: s = beta = 1.5, u_x = -k1 s - k2 s^rho = -3 - 1.5^rho."""
     pp, _ = _packed(enabled=0)
     pm, _, attsp, pinfo, _ = _arrays()
     meas = _hover_meas((1.0, 0.0, 1.0))
@@ -87,7 +87,7 @@ def test_position_law_numbers_1m_x_error():
     ref[2] = 1.0
     F.position_step(0.01, meas, ref, pp, pm, attsp, pinfo)
     assert pinfo[L.PI_S].tolist() == pytest.approx([1.5, 0.0, 0.0], abs=1e-15)
-    ux = -3.0 - math.sqrt(1.5)
+    ux = -3.0 - 1.5 ** pp[F.K_RHO]
     assert pinfo[L.PI_UP].tolist() == pytest.approx([ux, 0.0, 0.0], abs=1e-14)
     e = np.zeros(3)
     quat_to_euler(attsp[L.SP_Q], e)

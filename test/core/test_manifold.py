@@ -102,22 +102,27 @@ def test_time_bound_formulas_numbers():
     assert sliding_time(0.01, ALPHA, 1.5, SIGMA) == 0.0
 
 
-def _position_params(enabled=0):
+def _position_params(enabled=0, rho=None):
     y = yaml.safe_load(YAML.read_text())['position']
     y['rbfnn']['enabled'] = enabled
+    if rho is not None:
+        y['fntsmc']['rho'] = rho
     g = validate_gains(F.POSITION_GROUPS, y)
     return F.pack_position(g, VehicleParams()), g
 
 
+@pytest.mark.parametrize('rho,tight', [(0.5, 0.5), (None, 0.3)])
 @pytest.mark.parametrize('axis,e0', [(0, 1.0), (1, -0.8), (2, 1.0), (2, -1.5), (0, 0.3)])
-def test_double_integrator_reaches_sigma_band_within_bound(axis, e0):
+def test_double_integrator_reaches_sigma_band_within_bound(axis, e0, rho, tight):
     """ë = u_p exactly (point mass, exact model, network off): |e| < sigma within t_r + t_s.
 
     Start at rest with error e0 on one axis, so s0 = beta theta(e0) and |e| <= |e0| during the
     reaching phase (e_dot starts at 0 and keeps the sign that shrinks e), hence
     T = t_r(s0) + t_s(|e0|) bounds the time to the sigma band. dt = 1e-4 s, ZOH exact integration.
+    With table 5.2's rho = 0.5 the bound is tight (reached after >= 50 % of it); with the
+    default rho it is looser (the reaching bound grows like 1/(1 - rho)).
     """
-    params, g = _position_params(0)
+    params, g = _position_params(0, rho)
     al = g['fntsmc']['alpha'][axis]
     be = g['fntsmc']['beta'][axis]
     sg = g['fntsmc']['sigma'][axis]
@@ -149,6 +154,6 @@ def test_double_integrator_reaches_sigma_band_within_bound(axis, e0):
             t_in = (k + 1) * dt
     assert t_in is not None
     assert t_in <= 1.05 * bound
-    assert t_in >= 0.5 * bound    # the bound is not vacuous
+    assert t_in >= tight * bound    # the bound is not vacuous
     # once inside the band it stays there, and e decays further (exponential patch)
     assert abs(p[axis] - ref[axis]) < 0.2 * sg

@@ -50,9 +50,13 @@ def test_norm_projection():
     assert rbf.norm2(7, mem, 0) == pytest.approx(9.0, rel=1e-14)
 
 
-def _params(enabled=1, **rb):
+def _params(enabled=1, rho=0.5, **rb):
+    """Position params from the YAML with the law's constants these tests derive numbers from
+    pinned: rho (table 5.2's 0.5) and no adaptation normalisation (s_norm huge) unless given."""
     y = yaml.safe_load(YAML.read_text())['position']
     y['rbfnn']['enabled'] = enabled
+    y['rbfnn']['s_norm'] = 1e5
+    y['fntsmc']['rho'] = rho
     y['rbfnn'].update(rb)
     g = validate_gains(F.POSITION_GROUPS, y)
     return F.pack_position(g, VehicleParams())
