@@ -36,7 +36,7 @@
     fntsmc.sigma: [0.05, 0.05, 0.05]  # half-width of the C1 patch, eq. (9) [m] (0, 10]
     fntsmc.k1: [2.0, 2.0, 2.0]  # linear reaching gain k1, alg. 3.2 [1/s] (0, 1e+06]
     fntsmc.k2: [1.0, 1.0, 1.0]  # power reaching gain k2, alg. 3.2 [m/s^2^(1-rho)] (0, 1e+06]
-    fntsmc.rho: [0.5, 0.5, 0.5]  # reaching exponent rho, alg. 3.2 [-] (0, 1)
+    fntsmc.rho: [0.8, 0.8, 0.8]  # reaching exponent rho, alg. 3.2 [-] (0, 1)
     fntsmc.k_s: [0.0, 0.0, 0.0]  # robust tanh term gain, (C1)/(C2) [m/s^2] [0, 1e+06]
     fntsmc.eps_b: [0.05, 0.05, 0.05]  # boundary layer of the tanh term [m/s] (0, 1e+06]
     rbfnn.enabled: 1  # use the RBFNN estimate (1) or not (0, controller "fntsmc") [0, 1]
@@ -47,6 +47,7 @@
     rbfnn.gamma: [20.0, 20.0, 20.0]  # learning rate Gamma [m/s^2 per (m/s) per s] (0, 1e+06]
     rbfnn.sigma_w: [0.05, 0.05, 0.05]  # sigma-modification leakage [1/s] [0, 1e+06]
     rbfnn.w_max: [30.0, 30.0, 30.0]  # weight norm bound (projection) [m/s^2] (0, 1e+06]
+    rbfnn.s_norm: [0.5, 0.5, 0.5]  # adaptation normalisation: learn from s/(1+(s/s_norm)^2) [m/s] (0, 1e+06]
     limits.tilt_max: 0.6108652381980153  # maximum tilt of the thrust vector from vertical [rad] (0, 1.4]
     limits.thrust_min: 0.15  # minimum collective thrust, fraction of the nominal maximum thrust [-] [0, 1)
     limits.thrust_max: 0.9  # maximum collective thrust, fraction of the nominal maximum thrust [-] (0, 1]
@@ -64,7 +65,7 @@
     fntsmc.sigma: [0.02, 0.02, 0.02]  # half-width of the C1 patch, eq. (9) [rad] (0, 10]
     fntsmc.k1: [15.0, 15.0, 15.0]  # linear reaching gain k1, alg. 3.2 [1/s] (0, 1e+06]
     fntsmc.k2: [5.0, 5.0, 5.0]  # power reaching gain k2, alg. 3.2 [rad/s^2^(1-rho)] (0, 1e+06]
-    fntsmc.rho: [0.5, 0.5, 0.5]  # reaching exponent rho, alg. 3.2 [-] (0, 1)
+    fntsmc.rho: [0.8, 0.8, 0.8]  # reaching exponent rho, alg. 3.2 [-] (0, 1)
     fntsmc.k_s: [0.0, 0.0, 0.0]  # robust tanh term gain, (C1)/(C2) [rad/s^2] [0, 1e+06]
     fntsmc.eps_b: [0.05, 0.05, 0.05]  # boundary layer of the tanh term [rad/s] (0, 1e+06]
     rbfnn.enabled: 1  # use the RBFNN estimate (1) or not (0, controller "fntsmc") [0, 1]
@@ -75,6 +76,7 @@
     rbfnn.gamma: [200.0, 200.0, 200.0]  # learning rate Gamma [rad/s^2 per (rad/s) per s] (0, 1e+06]
     rbfnn.sigma_w: [0.05, 0.05, 0.05]  # sigma-modification leakage [1/s] [0, 1e+06]
     rbfnn.w_max: [300.0, 300.0, 300.0]  # weight norm bound (projection) [rad/s^2] (0, 1e+06]
+    rbfnn.s_norm: [0.5, 0.5, 0.5]  # adaptation normalisation: learn from s/(1+(s/s_norm)^2) [rad/s] (0, 1e+06]
     command_filter.omega_n: 40.0  # natural frequency of the Theta_d filter [rad/s] (0, 1000]
     command_filter.zeta: 0.9  # damping ratio of the Theta_d filter [-] (0, 5]
     command_filter.ff_scale: 0.25  # scale of the Theta_d_ddot feed-forward (P5) [-] [0, 1]

@@ -1,5 +1,6 @@
 """Pieces every node shares: the common parameters, the Jazzy main() idiom, diagnostics timer."""
 
+import os
 import sys
 
 import rclpy
@@ -31,6 +32,21 @@ def wall_timer(node, period_s, callback):
     return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
+def make_executor():
+    """The SingleThreadedExecutor; QUAD_FNTSMC_EXECUTOR=events tries rclpy's EventsExecutor.
+
+    (Jazzy's experimental EventsExecutor stalled the lockstep graph and ignored SIGTERM here.)
+    """
+    if os.environ.get('QUAD_FNTSMC_EXECUTOR', '') == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor()
+        except ImportError:
+            pass
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
+
+
 def run(node_cls, args=None):
     """Jazzy main(): init, spin, clean shutdown; a ConfigError exits 1 with its message."""
     rclpy.init(args=args)
@@ -38,7 +54,7 @@ def run(node_cls, args=None):
     code = 0
     try:
         node = node_cls()
-        rclpy.spin(node)
+        rclpy.spin(node, executor=make_executor())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as exc:

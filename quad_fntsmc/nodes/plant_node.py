@@ -21,6 +21,10 @@ from quad_fntsmc.nodes.sim_backend import BACKENDS, make_backend
 from quad_fntsmc.errors import ConfigError
 
 
+MAX_CATCH_UP = 10
+"""Real time: at most this many control periods are integrated in one late timer tick."""
+
+
 class PlantNode(Node):
     """Simulated (or, later, bridged) vehicle."""
 
@@ -64,6 +68,7 @@ class PlantNode(Node):
         self.wall0 = time.monotonic()
         self.progress_wall = time.monotonic()
         self.step_msgs = None
+        self.last_tick_ns = None
         self.clock_pub = self.create_publisher(Clock, '/clock', qos.clock_publisher()) \
             if self.publish_clock else None
         self.odom_pub = self.create_publisher(Odometry, 'odom', qos.stream_publisher())
@@ -99,20 +104,27 @@ class PlantNode(Node):
                 self._publish_step()
 
     def _on_timer(self):
+        # real time: integrate the wall time since the last tick (whole control periods, at most
+        # MAX_CATCH_UP), so physics keeps pace with the controllers' clocks under CPU load
         if self.state == 'FINISHED':
             return
+        now = time.monotonic_ns()
+        n = 1 if self.last_tick_ns is None else \
+            min(max(int(round((now - self.last_tick_ns) / self.dt_ns)), 1), MAX_CATCH_UP)
+        self.last_tick_ns = (now if self.last_tick_ns is None else self.last_tick_ns) + \
+            n * self.dt_ns if n < MAX_CATCH_UP else now
         if self.wrench is not None:
-            self._advance()
+            self._advance(n)
         if self.state != 'FINISHED':
             if self.wrench is None:
-                self.k += 1          # held on the ground: time runs, the vehicle does not move
+                self.k += n          # held on the ground: time runs, the vehicle does not move
             self._publish_step()
 
-    def _advance(self):
+    def _advance(self, n=1):
         thrust, torque = self.wrench
-        self.backend.step(thrust, torque, self.dt_ns * 1e-9)
+        self.backend.step(thrust, torque, n * self.dt_ns * 1e-9)
         self.n_sat += int(bool(self.backend.saturated))
-        self.k += 1
+        self.k += n
         self.state = 'RUNNING'
         self.progress_wall = time.monotonic()
         if self.n_total and self.k >= self.n_total:

@@ -1,0 +1,195 @@
+"""Real-time graph behaviour: gains at run time, failsafes, NaN input, goal pose, namespaces."""
+
+import math
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from conftest import CONFIG, write_params
+
+from quad_fntsmc.nodes import diagnostics as D
+
+NODES = ('trajectory_node', 'position_controller_node', 'attitude_controller_node', 'plant_node')
+
+# real time at reduced rates (2 CPU cores run 4-8 node processes)
+REALTIME = """
+/**:
+  ros__parameters:
+    lockstep: false
+    use_sim_time: false
+/**/attitude_controller:
+  ros__parameters:
+    rate_hz: 250.0
+/**/position_controller:
+  ros__parameters:
+    rate_hz: 50.0
+/**/plant:
+  ros__parameters:
+    control_rate_hz: 250.0
+    physics_rate_hz: 1000.0
+    publish_clock: false
+/**/trajectory:
+  ros__parameters:
+    rate_hz: 50.0
+    kind: {kind}
+"""
+
+
+def start_graph(launch, tmp_path, ns, kind='hover', extra=''):
+    name = ns.strip('/')
+    files = [CONFIG, write_params(tmp_path, REALTIME.format(kind=kind), f'{name}.yaml')]
+    if extra:
+        files.append(write_params(tmp_path, extra, f'{name}_extra.yaml'))
+    return {m: launch(m, ns, files) for m in NODES}
+
+
+def latest_position(probe, topic):
+    msgs = probe.get(topic)
+    if not msgs:
+        return None
+    p = msgs[-1].pose.pose.position
+    return np.array([p.x, p.y, p.z])
+
+
+def wait_near(probe, topic, target, tol, timeout):
+    return probe.wait_for(lambda: (lambda p: p is not None and np.linalg.norm(p - target) < tol)(
+        latest_position(probe, topic)), timeout)
+
+
+def diag_values(probe, topic, name_part):
+    for msg in reversed(probe.get(topic)):
+        d = D.parse(msg)
+        if name_part in d['name']:
+            return d
+    return None
+
+
+def _param(name, value):
+    v = ParameterValue()
+    if isinstance(value, list):
+        v.type, v.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, value
+    else:
+        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
+    return ParameterMsg(name=name, value=v)
+
+
+def call(probe, srv_type, name, request, timeout=10.0):
+    client = probe.node.create_client(srv_type, name)
+    assert client.wait_for_service(timeout_sec=timeout), name
+    future = client.call_async(request)
+    assert probe.wait_for(future.done, timeout)
+    return future.result()
+
+
+def test_hover_goal_pose_and_runtime_gains(launch, probe, tmp_path):
+    """Take off, fly to a goal pose (< 5 cm), refuse a bad gain set, accept a good one."""
+    ns = '/rt1'
+    truth = f'{ns}/ground_truth/odom'
+    probe.record(Odometry, truth, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    start_graph(launch, tmp_path, ns)
+    assert wait_near(probe, truth, np.array([0.0, 0.0, 1.0]), 0.05, 60.0), latest_position(
+        probe, truth)
+
+    goal_pub = probe.node.create_publisher(PoseStamped, f'{ns}/goal_pose', 10)
+    goal = PoseStamped()
+    goal.header.frame_id = 'odom'
+    goal.pose.position.x, goal.pose.position.y, goal.pose.position.z = 1.0, -0.5, 1.5
+    goal.pose.orientation.w = 1.0
+    time.sleep(0.5)
+    goal_pub.publish(goal)
+    target = np.array([1.0, -0.5, 1.5])
+    assert wait_near(probe, truth, target, 0.05, 30.0), latest_position(probe, truth)
+    time.sleep(1.0)
+    assert np.linalg.norm(latest_position(probe, truth) - target) < 0.05
+
+    # out of range (alpha must be in (0.5, 1)): refused with a reason, flight unaffected
+    srv = f'{ns}/position_controller/set_parameters'
+    res = call(probe, SetParameters, srv,
+               SetParameters.Request(parameters=[_param('fntsmc.alpha', [1.5, 0.7, 0.7])]))
+    assert not res.results[0].successful
+    assert 'fntsmc.alpha' in res.results[0].reason
+    got = call(probe, GetParameters, f'{ns}/position_controller/get_parameters',
+               GetParameters.Request(names=['fntsmc.alpha']))
+    assert np.allclose(got.values[0].double_array_value, [5 / 7] * 3)
+    time.sleep(1.0)
+    assert np.linalg.norm(latest_position(probe, truth) - target) < 0.05
+
+    # a valid change takes effect: a low tilt limit slows a long horizontal transfer
+    res = call(probe, SetParameters, srv,
+               SetParameters.Request(parameters=[_param('limits.tilt_max', 0.05)]))
+    assert res.results[0].successful, res.results[0].reason
+    got = call(probe, GetParameters, f'{ns}/position_controller/get_parameters',
+               GetParameters.Request(names=['limits.tilt_max']))
+    assert math.isclose(got.values[0].double_value, 0.05)
+    tilts = []
+    probe.node.create_subscription(Odometry, truth, lambda m: tilts.append(
+        2 * math.asin(min(1.0, math.hypot(m.pose.pose.orientation.x,
+                                          m.pose.pose.orientation.y)))), 10)
+    goal.pose.position.x = -1.0
+    goal_pub.publish(goal)
+    time.sleep(3.0)
+    assert tilts and max(tilts) < 0.05 + 0.03, max(tilts)
+
+
+def test_failsafes_on_lost_odometry_and_nan_input(launch, probe, tmp_path):
+    """Plant killed -> BLIND_HOLD then BLIND_LAND / BLIND_DESCENT; NaN odometry is dropped."""
+    ns = '/rt2'
+    truth = f'{ns}/ground_truth/odom'
+    probe.record(Odometry, truth, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    probe.record(DiagnosticArray, f'{ns}/diagnostics')
+    graph = start_graph(launch, tmp_path, ns)
+    assert wait_near(probe, truth, np.array([0.0, 0.0, 1.0]), 0.1, 60.0)
+
+    bad = Odometry()
+    bad.header.frame_id = 'odom'
+    bad.pose.pose.position.x = float('nan')
+    bad.pose.pose.orientation.w = 1.0
+    pub = probe.node.create_publisher(Odometry, f'{ns}/odom', 10)
+    time.sleep(0.5)
+    for _ in range(5):
+        pub.publish(bad)
+        time.sleep(0.05)
+    assert probe.wait_for(lambda: (lambda d: d is not None and int(d['dropped_nonfinite']) >= 3)(
+        diag_values(probe, f'{ns}/diagnostics', 'position_controller')), 5.0)
+    assert probe.wait_for(lambda: (lambda d: d is not None and int(d['dropped_nonfinite']) >= 3)(
+        diag_values(probe, f'{ns}/diagnostics', 'attitude_controller')), 5.0)
+    assert diag_values(probe, f'{ns}/diagnostics', 'attitude_controller')['state'] == 'NOMINAL'
+    assert np.linalg.norm(latest_position(probe, truth) - [0.0, 0.0, 1.0]) < 0.1
+
+    graph['plant_node'].stop()
+    t_kill = time.monotonic()
+    assert probe.wait_for(lambda: (lambda d: d is not None and d['state'] == 'BLIND_HOLD')(
+        diag_values(probe, f'{ns}/diagnostics', 'position_controller')), 3.0)
+    assert probe.wait_for(lambda: (lambda d: d is not None and d['state'] == 'BLIND_DESCENT')(
+        diag_values(probe, f'{ns}/diagnostics', 'attitude_controller')), 3.0)
+    assert time.monotonic() - t_kill < 3.0
+    assert probe.wait_for(lambda: (lambda d: d is not None and d['state'] == 'BLIND_LAND')(
+        diag_values(probe, f'{ns}/diagnostics', 'position_controller')), 5.0)
+
+
+def test_two_namespaced_vehicles_without_crosstalk(launch, probe, tmp_path):
+    """/uav1 hovers at (0, 0, 1), /uav2 flies to another hover point, each tracks its own."""
+    probe.record(Odometry, '/uav1/ground_truth/odom')
+    probe.record(Odometry, '/uav2/ground_truth/odom')
+    start_graph(launch, tmp_path, '/uav1')
+    start_graph(launch, tmp_path, '/uav2', extra="""/**/trajectory:
+  ros__parameters:
+    hover.position: [2.0, 1.0, 1.5]
+/**/plant:
+  ros__parameters:
+    initial.position: [2.0, 1.0, 0.0]
+""")
+    ok1 = wait_near(probe, '/uav1/ground_truth/odom', np.array([0.0, 0.0, 1.0]), 0.05, 90.0)
+    ok2 = wait_near(probe, '/uav2/ground_truth/odom', np.array([2.0, 1.0, 1.5]), 0.05, 60.0)
+    assert ok1 and ok2, (latest_position(probe, '/uav1/ground_truth/odom'),
+                         latest_position(probe, '/uav2/ground_truth/odom'))
+    time.sleep(1.0)
+    p1 = latest_position(probe, '/uav1/ground_truth/odom')
+    p2 = latest_position(probe, '/uav2/ground_truth/odom')
+    assert np.linalg.norm(p1 - [0.0, 0.0, 1.0]) < 0.05 and np.linalg.norm(p2 - [2, 1, 1.5]) < 0.05
