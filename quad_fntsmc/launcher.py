@@ -71,8 +71,9 @@ _DIE_WITH_PARENT = (
     'os.execv(sys.argv[2], sys.argv[2:])\n')
 """Tiny exec wrapper: ``PR_SET_PDEATHSIG`` (SIGKILL when the launcher dies, kept across exec),
 then exec the node in the same process. SIGKILL, not SIGTERM: this only fires when the launcher
-itself was killed outright, and a node that hangs on SIGTERM must not survive as an orphan. Used instead of ``preexec_fn``, which is unsafe in a
-process that already runs threads (the DDS threads of the monitor)."""
+itself was killed outright, and a node that hangs on SIGTERM must not survive as an orphan.
+Used instead of ``preexec_fn``, which is unsafe in a process that already runs threads (the DDS
+threads of the monitor)."""
 
 
 def _wrapped(argv):

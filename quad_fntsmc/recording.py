@@ -46,8 +46,10 @@ STREAMS = (
     Stream('reference', 'reference', 'trajectory_msgs/msg/MultiDOFJointTrajectory'),
     Stream('attitude_setpoint', 'attitude_setpoint', 'trajectory_msgs/msg/MultiDOFJointTrajectory'),
     Stream('wrench', 'wrench_cmd', 'geometry_msgs/msg/WrenchStamped'),
-    Stream('fhat_position', 'position_controller/rbfnn/estimate', 'geometry_msgs/msg/Vector3Stamped'),
-    Stream('fhat_attitude', 'attitude_controller/rbfnn/estimate', 'geometry_msgs/msg/Vector3Stamped'),
+    Stream('fhat_position', 'position_controller/rbfnn/estimate',
+           'geometry_msgs/msg/Vector3Stamped'),
+    Stream('fhat_attitude', 'attitude_controller/rbfnn/estimate',
+           'geometry_msgs/msg/Vector3Stamped'),
     Stream('clock', '/clock', 'rosgraph_msgs/msg/Clock', stamped=False, metrics=False),
     Stream('odom', 'odom', 'nav_msgs/msg/Odometry', metrics=False),
     Stream('weight_norm_position', 'position_controller/rbfnn/weight_norm', 'std_msgs/msg/Float64',
@@ -201,7 +203,7 @@ def _quat(q):
 
 
 def _hold_index(t_src, t):
-    """For each time in ``t`` the index of the latest ``t_src`` sample at or before it (-1: none)."""
+    """For each time in ``t``: index of the latest ``t_src`` sample at or before it (-1: none)."""
     return np.searchsorted(t_src, t + 1e-9, side='right') - 1
 
 

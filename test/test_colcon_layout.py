@@ -1,10 +1,10 @@
-"""The package builds with colcon (ament_python) into the layout `ros2 run` expects, and each node starts.
+"""colcon builds the package (ament_python) into the layout `ros2 run` expects; each node starts.
 
-One module-scoped colcon build into ``tmp_path``; the source tree is never written to (``--build-base``,
-``--install-base`` and ``--log-base`` all point into the temporary directory). The installed nodes are run
-from ``<install>/quad_fntsmc/lib/quad_fntsmc/<node>`` with the install's ``site-packages`` first on
-``PYTHONPATH`` under an isolated ROS domain (``ROS_DOMAIN_ID`` picked from the pid and locked,
-``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+One module-scoped colcon build into ``tmp_path``; the source tree is never written to
+(``--build-base``, ``--install-base`` and ``--log-base`` all point into the temporary directory).
+The installed nodes are run from ``<install>/quad_fntsmc/lib/quad_fntsmc/<node>`` with the
+install's ``site-packages`` first on ``PYTHONPATH`` under an isolated ROS domain
+(``ROS_DOMAIN_ID`` picked from the pid and locked, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
 """
 
 import ast
@@ -42,7 +42,7 @@ def _venv_tool(name):
 
 
 def _lock_domain_id(lock_dir):
-    """A ROS domain id in 1..100 derived from the pid, held with a file lock so runs don't share it."""
+    """A ROS domain id in 1..100 from the pid, held with a file lock so runs don't share it."""
     start = os.getpid() % 100
     for k in range(100):
         domain = (start + k) % 100 + 1
@@ -109,7 +109,7 @@ def node_env(install, tmp_path_factory):
 
 
 def _setup_py_nodes():
-    """``name -> module:function`` of the node console scripts declared in setup.py (parsed, not run)."""
+    """``name -> module:function`` of the node console scripts in setup.py (parsed, not run)."""
     tree = ast.parse((REPO / 'setup.py').read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.Assign) and any(
@@ -148,7 +148,7 @@ def test_ament_index_and_share_installed(install):
 
 
 def test_python_package_installed_completely(install, node_env):
-    """Every sub-package (core, nodes) is installed and imported from the install, not the source."""
+    """Every sub-package (core, nodes) is installed and imported from the install."""
     probe = ('import importlib, json, quad_fntsmc, quad_fntsmc.core, quad_fntsmc.nodes;'
              'print(json.dumps([quad_fntsmc.__file__, quad_fntsmc.core.__file__]))')
     proc = subprocess.run([sys.executable, '-c', probe], env=node_env, cwd=install,
@@ -184,7 +184,7 @@ def graph_probe(node_env):
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = saved
 
 
-@pytest.mark.parametrize('node', ['trajectory', 'position_controller', 'attitude_controller', 'plant'])
+@pytest.mark.parametrize('node', sorted(NODE_MODULES))
 def test_installed_node_starts_and_stops_on_sigint(install, node_env, graph_probe, node, tmp_path):
     module = REPO / PACKAGE / 'nodes' / f'{NODE_MODULES[node]}.py'
     if not module.exists():

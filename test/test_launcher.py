@@ -32,6 +32,7 @@ SIM_KEYS = ('scenario', 'controller', 'rmse_position_m', 'max_position_error_m',
             'rmse_attitude_rad', 'thrust_tv_n_per_s', 'torque_tv_nm_per_s', 'saturated_fraction',
             'diverged', 'sim_time_s', 'wall_time_s')
 LAUNCH_KEYS = SIM_KEYS + ('real_time_factor', 'nodes', 'bag')
+FAST_FAIL = ('--startup-timeout', '60', '--stall-timeout', '10')
 
 
 def _nodes_written():
@@ -381,7 +382,7 @@ def test_lockstep_hover_json_record_and_plot(ros_env, tmp_path):
     bag = tmp_path / 'bag'
     png = tmp_path / 'hover.png'
     run = LauncherProcess(['--scenario', 'hover', '--lockstep', '--duration', '6', '--json',
-                           '--record', str(bag), '--plot', str(png), '--quiet'],
+                           '--record', str(bag), '--plot', str(png), '--quiet', *FAST_FAIL],
                           ros_env, tmp_path)
     out = run.finish(timeout=120)
     assert run.proc.returncode == 0, run.stderr()
@@ -418,10 +419,10 @@ def test_lockstep_hover_json_record_and_plot(ros_env, tmp_path):
 
 @needs_nodes
 def test_a_dead_node_stops_the_graph(ros_env, tmp_path):
-    run = LauncherProcess(['--scenario', 'hover', '--lockstep', '--duration', '600'],
+    run = LauncherProcess(['--scenario', 'hover', '--lockstep', '--duration', '600', *FAST_FAIL],
                           ros_env, tmp_path)
     try:
-        assert run.wait_for('graph running', timeout=90), run.stderr()
+        assert run.wait_for('graph running', timeout=70), run.stderr()
         children = _node_children(run.proc.pid)
         assert set(children) == set(NODE_NAMES), children
         os.kill(children['position_controller'], signal.SIGKILL)
@@ -439,9 +440,10 @@ def test_a_dead_node_stops_the_graph(ros_env, tmp_path):
 
 @needs_nodes
 def test_ctrl_c_stops_every_node(ros_env, tmp_path):
-    run = LauncherProcess(['--scenario', 'helix', '--duration', '600'], ros_env, tmp_path)
+    run = LauncherProcess(['--scenario', 'helix', '--duration', '600', *FAST_FAIL], ros_env,
+                          tmp_path)
     try:
-        assert run.wait_for('graph running', timeout=90), run.stderr()
+        assert run.wait_for('graph running', timeout=70), run.stderr()
         children = _node_children(run.proc.pid)
         assert set(children) == set(NODE_NAMES), children
         time.sleep(1.0)
@@ -461,10 +463,10 @@ def test_ctrl_c_stops_every_node(ros_env, tmp_path):
 @needs_nodes
 def test_killed_launcher_leaves_no_orphans(ros_env, tmp_path):
     """SIGKILL cannot be handled: PR_SET_PDEATHSIG makes the nodes exit with the launcher."""
-    run = LauncherProcess(['--scenario', 'hover', '--duration', '600', '--quiet'], ros_env,
-                          tmp_path)
+    run = LauncherProcess(['--scenario', 'hover', '--duration', '600', '--quiet', *FAST_FAIL],
+                          ros_env, tmp_path)
     try:
-        assert run.wait_for('graph running', timeout=90), run.stderr()
+        assert run.wait_for('graph running', timeout=70), run.stderr()
         children = _node_children(run.proc.pid)
         assert set(children) == set(NODE_NAMES), children
         run.proc.kill()
