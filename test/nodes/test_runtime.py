@@ -57,9 +57,20 @@ def latest_position(probe, topic):
     return np.array([p.x, p.y, p.z])
 
 
-def wait_near(probe, topic, target, tol, timeout):
-    return probe.wait_for(lambda: (lambda p: p is not None and np.linalg.norm(p - target) < tol)(
-        latest_position(probe, topic)), timeout)
+def wait_near(probe, topic, target, tol, timeout, hold=0.0):
+    """Wait until the vehicle is within ``tol`` of ``target`` continuously for ``hold`` seconds."""
+    end = time.monotonic() + timeout
+    since = None
+    while time.monotonic() < end:
+        p = latest_position(probe, topic)
+        if p is not None and np.linalg.norm(p - target) < tol:
+            since = time.monotonic() if since is None else since
+            if time.monotonic() - since >= hold:
+                return True
+        else:
+            since = None
+        time.sleep(0.05)
+    return False
 
 
 def diag_values(probe, topic, name_part):
@@ -104,8 +115,7 @@ def test_hover_goal_pose_and_runtime_gains(launch, probe, tmp_path):
     time.sleep(0.5)
     goal_pub.publish(goal)
     target = np.array([1.0, -0.5, 1.5])
-    assert wait_near(probe, truth, target, 0.05, 30.0), latest_position(probe, truth)
-    time.sleep(1.0)
+    assert wait_near(probe, truth, target, 0.05, 30.0, 1.0), latest_position(probe, truth)
     assert np.linalg.norm(latest_position(probe, truth) - target) < 0.05
 
     # out of range (alpha must be in (0.5, 1)): refused with a reason, flight unaffected
@@ -185,8 +195,8 @@ def test_two_namespaced_vehicles_without_crosstalk(launch, probe, tmp_path):
   ros__parameters:
     initial.position: [2.0, 1.0, 0.0]
 """)
-    ok1 = wait_near(probe, '/uav1/ground_truth/odom', np.array([0.0, 0.0, 1.0]), 0.05, 90.0)
-    ok2 = wait_near(probe, '/uav2/ground_truth/odom', np.array([2.0, 1.0, 1.5]), 0.05, 60.0)
+    ok1 = wait_near(probe, '/uav1/ground_truth/odom', np.array([0.0, 0.0, 1.0]), 0.05, 90.0, 1.0)
+    ok2 = wait_near(probe, '/uav2/ground_truth/odom', np.array([2.0, 1.0, 1.5]), 0.05, 60.0, 1.0)
     assert ok1 and ok2, (latest_position(probe, '/uav1/ground_truth/odom'),
                          latest_position(probe, '/uav2/ground_truth/odom'))
     time.sleep(1.0)
