@@ -154,7 +154,7 @@ def test_failsafes_on_lost_odometry_and_nan_input(launch, probe, tmp_path):
     probe.record(Odometry, truth, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
     probe.record(DiagnosticArray, f'{ns}/diagnostics')
     graph = start_graph(launch, tmp_path, ns)
-    assert wait_near(probe, truth, np.array([0.0, 0.0, 1.0]), 0.1, 60.0)
+    assert wait_near(probe, truth, np.array([0.0, 0.0, 1.0]), 0.05, 60.0, 1.0)
 
     bad = Odometry()
     bad.header.frame_id = 'odom'
