@@ -347,6 +347,13 @@ def eval_disturbance(dist, t, pos, accel_world_out, alpha_body_out, wind_world_o
             t < t_start); the caller multiplies by the true inertia to get the torque.
         wind_world_out: wind velocity [m/s], world ENU (mean + turbulence + 1-cosine gusts).
     """
+    eval_forcing(dist, t, accel_world_out, alpha_body_out)
+    eval_wind(dist, t, pos, wind_world_out)
+
+
+@numba.njit(**JIT)
+def eval_forcing(dist, t, accel_world_out, alpha_body_out):
+    """The force/torque part of :func:`eval_disturbance` (accelerations, zero before t_start)."""
     on = t >= dist[D_T_START]
     for j in range(3):
         a = 0.0
@@ -362,6 +369,12 @@ def eval_disturbance(dist, t, pos, accel_world_out, alpha_body_out, wind_world_o
                 al += amp * math.sin(dist[_LF + j] * t + dist[_LP + j])
         accel_world_out[j] = a
         alpha_body_out[j] = al
+
+
+@numba.njit(**JIT)
+def eval_wind(dist, t, pos, wind_world_out):
+    """The wind part of :func:`eval_disturbance`: mean + turbulence + 1-cosine gusts [m/s]."""
+    for j in range(3):
         wind_world_out[j] = dist[_WM + j]
     vg = dist[D_GUST_SPEED]
     if vg > 0.0:

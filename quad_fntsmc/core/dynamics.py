@@ -20,6 +20,11 @@ body-axis linear drag on the air-relative velocity, ``K_r`` rotational drag, ``h
 angular momentum (gyroscopic torque ``-w x h``). The disturbance accelerations ``a_dist`` (world)
 and ``alpha_dist`` (body) are converted with the *true* mass and inertia here. A zero rotor time
 constant means the rotor follows its command instantly. There is no ground model.
+
+In :func:`rk4_step` the wind velocity is sampled once per step (at t + dt/2, at the step's start
+position) and held over the four stages: the Dryden turbulence has its energy below ~10 rad/s, far
+below a 1 kHz step, and the gust sum is the costliest part of the model. Force/torque
+disturbances are evaluated at every stage (exact RK4).
 """
 
 import math
@@ -28,7 +33,7 @@ import numba
 import numpy as np
 
 from quad_fntsmc.core import layout as L
-from quad_fntsmc.core.disturbance import eval_disturbance
+from quad_fntsmc.core.disturbance import eval_forcing, eval_wind
 from quad_fntsmc.core.mathutil import JIT
 from quad_fntsmc.core.vehicle import ROTOR_SPIN, ROTOR_XY, VEH
 
@@ -282,7 +287,10 @@ def achieved_wrench(veh, omega):
 # ----- rigid body -------------------------------------------------------------------------
 @numba.njit(**JIT)
 def _deriv(t, x, veh, omega_cmd, dist, xdot, dwork):
-    """:func:`derivative` with a caller-provided scratch dwork (9,) for the disturbance."""
+    """:func:`derivative` with a caller-provided scratch dwork (9,) for the disturbance.
+
+    ``dwork[6:9]`` must hold the wind velocity [m/s] to use (the caller evaluates it).
+    """
     m = veh[_M]
     ixx = veh[_IXX]
     iyy = veh[_IYY]
@@ -336,7 +344,7 @@ def _deriv(t, x, veh, omega_cmd, dist, xdot, dwork):
     acc = dwork[0:3]
     alp = dwork[3:6]
     wind = dwork[6:9]
-    eval_disturbance(dist, t, x[_P0:_P0 + 3], acc, alp, wind)
+    eval_forcing(dist, t, acc, alp)
     # translational
     vax = x[_V0] - wind[0]
     vay = x[_V0 + 1] - wind[1]
@@ -388,6 +396,7 @@ def derivative(t, x, veh, omega_cmd, dist, xdot):
     0; :func:`rk4_step` then sets the state to the command).
     """
     dwork = np.empty(9)
+    eval_wind(dist, t, x[_P0:_P0 + 3], dwork[6:9])
     _deriv(t, x, veh, omega_cmd, dist, xdot, dwork)
 
 
@@ -401,6 +410,9 @@ def rk4_step_work(t, dt, x, veh, omega_cmd, dist, x_out, work):
     xs = work[_WK_X:_WK_X + _NX]
     dw = work[_WK_D:_WK_D + 9]
     h2 = 0.5 * dt
+    # wind: sampled once per physics step at mid-step (zero-order hold on the physics grid; the
+    # turbulence has no energy near the 1 kHz step rate) - the forcing terms stay per stage
+    eval_wind(dist, t + h2, x[_P0:_P0 + 3], dw[6:9])
     _deriv(t, x, veh, omega_cmd, dist, k1, dw)
     for i in range(_NX):
         xs[i] = x[i] + h2 * k1[i]
