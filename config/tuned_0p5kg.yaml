@@ -4,24 +4,24 @@
 # scenarios: figure8_wind,helix_disturbed,step
 # vehicle: 0.5 kg, inertia [0.00365, 0.00368, 0.00703], T/W 3.50 (config/vehicle_0p5kg.yaml)
 # samples per scenario: 4, seed 0, mass +-10%, inertia +-10%, wind scenario, duration scenario
-# budget 160: 150 evaluations in 77 s
+# budget 160: 150 evaluations in 12 s
 # cost (mean over scenarios of p95 RMSE + 0.02 x chattering, + 10 x failure fraction) [m]:
-#   start 0.0163584, tuned 0.00890351
-#   p95 RMSE per scenario [m]: start [0.01868, 0.00756, 0.00229], tuned [0.01126, 0.00549, 0.00134]
+#   start 0.0107322, tuned 0.00364567
+#   p95 RMSE per scenario [m]: start [0.02005, 0.00834, 0.00222], tuned [0.00552, 0.00299, 0.00069]
 #   failures: start 0/12, tuned 0/12
 # tuned parameters (start -> tuned):
-#   position.fntsmc.beta[0,1,2]: 1.5 -> 2.57385
-#   position.fntsmc.k1[0,1,2]: 2 -> 0.421628
-#   position.fntsmc.k2[0,1,2]: 1 -> 0.571133
-#   position.fntsmc.alpha[0,1,2]: 0.714286 -> 0.74722
-#   position.fntsmc.sigma[0,1,2]: 0.05 -> 0.0194108
-#   position.rbfnn.gamma[0,1,2]: 20 -> 11.2938
-#   attitude.fntsmc.beta[0,1]: 8 -> 18.0525
-#   attitude.fntsmc.k1[0,1]: 15 -> 4.39755
-#   attitude.fntsmc.k2[0,1]: 5 -> 5.74621
-#   attitude.fntsmc.alpha[0,1]: 0.714286 -> 0.572236
-#   attitude.fntsmc.sigma[0,1]: 0.02 -> 0.0869953
-#   attitude.rbfnn.gamma[0,1]: 200 -> 342.216
+#   position.fntsmc.beta[0,1,2]: 1.5 -> 4.79503
+#   position.fntsmc.k1[0,1,2]: 2 -> 1.60915
+#   position.fntsmc.k2[0,1,2]: 1 -> 0.633695
+#   position.fntsmc.alpha[0,1,2]: 0.714286 -> 0.70584
+#   position.fntsmc.sigma[0,1,2]: 0.05 -> 0.028602
+#   position.rbfnn.gamma[0,1,2]: 20 -> 8.9372
+#   attitude.fntsmc.beta[0,1]: 8 -> 39.9488
+#   attitude.fntsmc.k1[0,1]: 15 -> 12.4375
+#   attitude.fntsmc.k2[0,1]: 5 -> 3.73685
+#   attitude.fntsmc.alpha[0,1]: 0.714286 -> 0.730151
+#   attitude.fntsmc.sigma[0,1]: 0.02 -> 0.0325672
+#   attitude.rbfnn.gamma[0,1]: 200 -> 240.48
 /**/position_controller:
   ros__parameters:
     controller: fntsmc_rbfnn
@@ -38,12 +38,12 @@
     vehicle.drag_force: [0.12, 0.12, 0.145]
     vehicle.drag_torque: [0.005, 0.005, 0.007]
     vehicle.gravity: 9.80665
-    fntsmc.alpha: [0.7472196193141653, 0.7472196193141653, 0.7472196193141653]
-    fntsmc.beta: [2.5738459670689116, 2.5738459670689116, 2.5738459670689116]
-    fntsmc.sigma: [0.019410799437791813, 0.019410799437791813, 0.019410799437791813]
-    fntsmc.k1: [0.4216283516833967, 0.4216283516833967, 0.4216283516833967]
-    fntsmc.k2: [0.5711330104096456, 0.5711330104096456, 0.5711330104096456]
-    fntsmc.rho: [0.5, 0.5, 0.5]
+    fntsmc.alpha: [0.7058399406529265, 0.7058399406529265, 0.7058399406529265]
+    fntsmc.beta: [4.795034172361878, 4.795034172361878, 4.795034172361878]
+    fntsmc.sigma: [0.028602022024415027, 0.028602022024415027, 0.028602022024415027]
+    fntsmc.k1: [1.609148980351111, 1.609148980351111, 1.609148980351111]
+    fntsmc.k2: [0.6336948851190378, 0.6336948851190378, 0.6336948851190378]
+    fntsmc.rho: [0.8, 0.8, 0.8]
     fntsmc.k_s: [0.0, 0.0, 0.0]
     fntsmc.eps_b: [0.05, 0.05, 0.05]
     rbfnn.enabled: 1
@@ -51,9 +51,10 @@
     rbfnn.width: 1.0
     rbfnn.scale_e: [1.0, 1.0, 1.0]
     rbfnn.scale_edot: [1.0, 1.0, 1.0]
-    rbfnn.gamma: [11.293818019640705, 11.293818019640705, 11.293818019640705]
+    rbfnn.gamma: [8.937198556975353, 8.937198556975353, 8.937198556975353]
     rbfnn.sigma_w: [0.05, 0.05, 0.05]
     rbfnn.w_max: [30.0, 30.0, 30.0]
+    rbfnn.s_norm: [0.5, 0.5, 0.5]
     limits.tilt_max: 0.6108652381980153
     limits.thrust_min: 0.15
     limits.thrust_max: 0.9
@@ -73,12 +74,12 @@
     vehicle.drag_force: [0.12, 0.12, 0.145]
     vehicle.drag_torque: [0.005, 0.005, 0.007]
     vehicle.gravity: 9.80665
-    fntsmc.alpha: [0.5722360448284485, 0.5722360448284485, 0.7142857142857143]
-    fntsmc.beta: [18.052479056066613, 18.052479056066613, 8.0]
-    fntsmc.sigma: [0.08699534123583912, 0.08699534123583912, 0.02]
-    fntsmc.k1: [4.3975485521865005, 4.3975485521865005, 15.0]
-    fntsmc.k2: [5.746208762727809, 5.746208762727809, 5.0]
-    fntsmc.rho: [0.5, 0.5, 0.5]
+    fntsmc.alpha: [0.7301506277261134, 0.7301506277261134, 0.7142857142857143]
+    fntsmc.beta: [39.94876484884785, 39.94876484884785, 8.0]
+    fntsmc.sigma: [0.032567218673041604, 0.032567218673041604, 0.02]
+    fntsmc.k1: [12.43746610085658, 12.43746610085658, 15.0]
+    fntsmc.k2: [3.736850674123199, 3.736850674123199, 5.0]
+    fntsmc.rho: [0.8, 0.8, 0.8]
     fntsmc.k_s: [0.0, 0.0, 0.0]
     fntsmc.eps_b: [0.05, 0.05, 0.05]
     rbfnn.enabled: 1
@@ -86,9 +87,10 @@
     rbfnn.width: 1.0
     rbfnn.scale_e: [0.3, 0.3, 0.3]
     rbfnn.scale_edot: [1.0, 1.0, 1.0]
-    rbfnn.gamma: [342.21555748735005, 342.21555748735005, 200.0]
+    rbfnn.gamma: [240.4799792735391, 240.4799792735391, 200.0]
     rbfnn.sigma_w: [0.05, 0.05, 0.05]
     rbfnn.w_max: [300.0, 300.0, 300.0]
+    rbfnn.s_norm: [0.5, 0.5, 0.5]
     command_filter.omega_n: 40.0
     command_filter.zeta: 0.9
     command_filter.ff_scale: 0.25
