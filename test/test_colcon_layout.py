@@ -8,7 +8,6 @@ install's ``site-packages`` first on ``PYTHONPATH`` under an isolated ROS domain
 """
 
 import ast
-import fcntl
 import json
 import os
 import shutil
@@ -41,20 +40,6 @@ def _venv_tool(name):
     return shutil.which(name)
 
 
-def _lock_domain_id(lock_dir):
-    """A ROS domain id in 1..100 from the pid, held with a file lock so runs don't share it."""
-    start = os.getpid() % 100
-    for k in range(100):
-        domain = (start + k) % 100 + 1
-        handle = open(Path(lock_dir) / f'quad_fntsmc-ros-domain-{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        return domain, handle
-    msg = 'no free ROS domain id in 1..100'
-    raise RuntimeError(msg)
 
 
 def _clean_env():
@@ -96,16 +81,14 @@ def _site_packages(prefix):
 
 
 @pytest.fixture(scope='module')
-def node_env(install, tmp_path_factory):
+def node_env(install, ros_domain_id):
     """Environment that runs the installed package in an isolated ROS domain."""
-    domain, lock = _lock_domain_id(tmp_path_factory.getbasetemp().parent)
     env = _clean_env()
     env['PYTHONPATH'] = str(_site_packages(install))
     env['AMENT_PREFIX_PATH'] = str(install)
-    env['ROS_DOMAIN_ID'] = str(domain)
+    env['ROS_DOMAIN_ID'] = str(ros_domain_id)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    yield env
-    lock.close()
+    return env
 
 
 def _setup_py_nodes():

@@ -7,7 +7,6 @@ package): it is compiled and its executables are checked against setup.py.
 """
 
 import ast
-import fcntl
 import json
 import math
 import os
@@ -267,31 +266,16 @@ def test_bag_path_never_overwrites(tmp_path):
 
 # ---------------------------------------------------------------------------------------------
 # the real graph
-def _lock_domain_id(lock_dir):
-    start = os.getpid() % 100
-    for k in range(100):
-        domain = (start + k) % 100 + 1
-        handle = open(Path(lock_dir) / f'quad_fntsmc-ros-domain-{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        return domain, handle
-    msg = 'no free ROS domain id in 1..100'
-    raise RuntimeError(msg)
 
 
 @pytest.fixture(scope='module')
-def ros_env(tmp_path_factory):
-    domain, lock = _lock_domain_id(tmp_path_factory.getbasetemp().parent)
+def ros_env(ros_domain_id):
     env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+    env.update(ROS_DOMAIN_ID=str(ros_domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1', PYTHONPATH=os.pathsep.join(
                    [str(REPO)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep)
                                   if p]))
-    yield env
-    lock.close()
+    return env
 
 
 class LauncherProcess:

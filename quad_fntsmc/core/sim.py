@@ -17,7 +17,7 @@ invalid controller output, or position error above ``DIVERGE_M``).
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numba
 import numpy as np
@@ -25,7 +25,7 @@ import numpy as np
 from quad_fntsmc.core import dynamics, layout as L
 from quad_fntsmc.core.controllers import (KIND, attitude_step, make_controller,
                                           position_step)
-from quad_fntsmc.core.disturbance import DIST_SIZE, Disturbance
+from quad_fntsmc.core.disturbance import Disturbance
 from quad_fntsmc.core.mathutil import JIT, gauss
 from quad_fntsmc.core.types import State
 from quad_fntsmc.core.vehicle import VehicleParams
@@ -377,6 +377,7 @@ class Plant:
         """Put the vehicle at ``state`` (default: at rest at the origin), rotors at hover."""
         self.x = initial_state_array(state if state is not None else State(), self.vehicle)
         self._omega[:] = self.x[L.ROTOR]
+        self.physics_steps = 0
         self.t = 0.0
         self.steps = 0
         self.saturated = False
@@ -391,7 +392,8 @@ class Plant:
         n = max(int(round(duration / self.dt)), 1)
         sat = dynamics.mix(self._veh, thrust, torque, self._omega)
         _advance(self.x, self._veh, self._omega, self._dist, self.t, self.dt, n, self._work)
-        self.t += n * self.dt
+        self.physics_steps += n
+        self.t = self.physics_steps * self.dt     # k * dt, as in simulate_one (no drift)
         self.steps += 1
         self.saturated = sat != 0
         return sat

@@ -6,9 +6,7 @@ timer at ``rate_hz`` runs the loop on the latest inputs. Lockstep: the loop runs
 one re-stamped when the period is not due). Failsafes: HOLD, BLIND_HOLD -> BLIND_LAND.
 """
 
-import math
 
-import numpy as np
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node

@@ -1,12 +1,11 @@
 """Fixtures for the node-graph tests: an isolated ROS domain, node processes, a probe node.
 
-The domain id comes from the pid and is locked with a file (the same scheme as
-test/test_launcher.py, so concurrent runs never share a domain); discovery is LOCALHOST. Both are
+The domain id comes from test/conftest.py (pid-derived, locked with a file so concurrent runs never
+share a domain); discovery is LOCALHOST. Both are
 set in ``os.environ`` before ``rclpy.init`` and passed to every node process. The numba cache is
 warmed once per session so the node processes load compiled kernels instead of compiling.
 """
 
-import fcntl
 import os
 import subprocess
 import sys
@@ -21,32 +20,17 @@ REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / 'config' / 'quad_fntsmc.yaml'
 
 
-def _lock_domain_id(lock_dir):
-    start = os.getpid() % 100
-    for k in range(100):
-        domain = (start + k) % 100 + 1
-        handle = open(Path(lock_dir) / f'quad_fntsmc-ros-domain-{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        return domain, handle
-    msg = 'no free ROS domain id in 1..100'
-    raise RuntimeError(msg)
 
 
 @pytest.fixture(scope='session')
-def ros_env():
+def ros_env(ros_domain_id):
     """Environment of the test process and of every node process (isolated DDS domain)."""
-    domain, lock = _lock_domain_id(tempfile.gettempdir())
-    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    os.environ['ROS_DOMAIN_ID'] = str(ros_domain_id)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env = dict(os.environ)
     parts = [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p]
     env.update(PYTHONUNBUFFERED='1', PYTHONPATH=os.pathsep.join([str(REPO), *parts]))
     yield env
-    lock.close()
 
 
 @pytest.fixture(scope='session')
