@@ -95,7 +95,7 @@ DIST_SIZE = _EVENT0 + MAX_GUST_EVENTS * EVENT_ROW
 _GUST_BAND = (0.05, 20.0)   # spatial-frequency band, in units of 1/L
 
 # name -> (low, high, description); vectors are 3 values, each in range
-_VEC3 = {
+VECTOR_FIELDS = {
     'accel_const': (-1e3, 1e3, 'constant acceleration disturbance [m/s^2], world ENU'),
     'alpha_const': (-1e4, 1e4, 'constant angular acceleration disturbance [rad/s^2], body FLU'),
     'accel_amp': (-1e3, 1e3, 'sinusoidal acceleration amplitude [m/s^2], world ENU'),
@@ -171,7 +171,7 @@ class Disturbance:
         """Validate every field (raises ConfigError naming it); store vectors as float tuples."""
         v = _check_scalar('t_start', self.t_start, 0.0, 1e7, 'disturbance start time [s]')
         object.__setattr__(self, 't_start', v)
-        for name, (lo, hi, desc) in _VEC3.items():
+        for name, (lo, hi, desc) in VECTOR_FIELDS.items():
             raw = getattr(self, name)
             try:
                 arr = np.asarray(raw, dtype=np.float64)

@@ -267,7 +267,11 @@ def initial_state_array(state, vehicle):
     return x
 
 
-def _rates(physics_rate_hz, control_rate_hz, position_rate_hz):
+def control_decimation(physics_rate_hz, control_rate_hz, position_rate_hz):
+    """(physics steps per control step, control steps per position step).
+
+    Raises ConfigError unless both ratios are whole numbers >= 1.
+    """
     ctrl_every = physics_rate_hz / control_rate_hz
     pos_every = control_rate_hz / position_rate_hz
     for name, v in (('physics_rate_hz / control_rate_hz', ctrl_every),
@@ -313,8 +317,8 @@ def _log_dict(log, n, dt_ctrl):
 
 def run(scenario, controller='fntsmc_rbfnn', gains=None, log=True, seed=None):
     """Fly ``scenario`` (a :class:`~.scenarios.Scenario`) with ``controller``; return SimResult."""
-    ctrl_every, pos_every = _rates(scenario.physics_rate_hz, scenario.control_rate_hz,
-                                   scenario.position_rate_hz)
+    ctrl_every, pos_every = control_decimation(
+        scenario.physics_rate_hz, scenario.control_rate_hz, scenario.position_rate_hz)
     ctrl = make_controller(controller, scenario.controller_vehicle, gains,
                            scenario.control_rate_hz, scenario.position_rate_hz)
     dt_phys = 1.0 / scenario.physics_rate_hz
@@ -442,8 +446,8 @@ def run_batch(scenario, controller='fntsmc_rbfnn', n=None, vehicles=None,
                     'disturbances')
     seed = _per_run(seeds if seeds is not None else scenario.seed, n, 'seeds')
     gain = _per_run(gains, n, 'gains')
-    ctrl_every, pos_every = _rates(scenario.physics_rate_hz, scenario.control_rate_hz,
-                                   scenario.position_rate_hz)
+    ctrl_every, pos_every = control_decimation(
+        scenario.physics_rate_hz, scenario.control_rate_hz, scenario.position_rate_hz)
     dt_phys = 1.0 / scenario.physics_rate_hz
     dt_ctrl = dt_phys * ctrl_every
     n_ctrl = int(round(scenario.duration / dt_ctrl))

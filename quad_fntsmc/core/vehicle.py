@@ -24,7 +24,7 @@ ROTOR_SPIN = np.array([1.0, 1.0, -1.0, -1.0])
 """+1: the rotor spins counter-clockwise seen from above (angular velocity along body +z)."""
 
 # (name, low, high, low_open, description) for each scalar field
-_SCALAR_RANGES = {
+SCALAR_RANGES = {
     'mass': (0.01, 1000.0, True, 'vehicle mass [kg]'),
     'arm_length': (0.01, 10.0, True, 'centre-to-rotor distance [m]'),
     'k_f': (0.0, 1.0, True, 'rotor thrust coefficient f = k_f w^2 [N/(rad/s)^2]'),
@@ -36,7 +36,7 @@ _SCALAR_RANGES = {
     'rotor_inertia': (0.0, 1.0, False, 'rotor + propeller inertia about its axis [kg m^2]'),
     'gravity': (0.0, 100.0, False, 'gravity [m/s^2], acting along world -z (ENU)'),
 }
-_VECTOR_RANGES = {
+VECTOR_RANGES = {
     'inertia': (0.0, 1e4, True, 'principal moments of inertia Ixx, Iyy, Izz [kg m^2]'),
     'drag_force': (0.0, 1e3, False, 'linear drag, body-axis coefficients A_t = -K_t v_air [N s/m]'),
     'drag_torque': (0.0, 1e3, False, 'rotational drag A_r = -K_r w [N m s/rad]'),
@@ -77,7 +77,7 @@ class VehicleParams:
 
     def __post_init__(self):
         """Validate every field; store vectors as tuples of floats."""
-        for name, (lo, hi, lo_open, desc) in _SCALAR_RANGES.items():
+        for name, (lo, hi, lo_open, desc) in SCALAR_RANGES.items():
             v = getattr(self, name)
             try:
                 v = float(v)
@@ -89,7 +89,7 @@ class VehicleParams:
                 msg = f'VehicleParams.{name}: {v!r} is outside {lb}{lo:g}, {hi:g}] ({desc})'
                 raise ConfigError(msg)
             object.__setattr__(self, name, v)
-        for name, (lo, hi, lo_open, desc) in _VECTOR_RANGES.items():
+        for name, (lo, hi, lo_open, desc) in VECTOR_RANGES.items():
             raw = getattr(self, name)
             try:
                 arr = np.broadcast_to(np.asarray(raw, dtype=np.float64), (3,))

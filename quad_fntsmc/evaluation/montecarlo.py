@@ -175,8 +175,8 @@ def fly_batch(scenario, controller, vehicles, disturbances, seeds, gains=None,
     if len(per_run) != n:
         msg = f'fly_batch: {len(per_run)} gain sets for {n} runs'
         raise ConfigError(msg)
-    ctrl_every, pos_every = sim._rates(scenario.physics_rate_hz, scenario.control_rate_hz,
-                                       scenario.position_rate_hz)
+    ctrl_every, pos_every = sim.control_decimation(
+        scenario.physics_rate_hz, scenario.control_rate_hz, scenario.position_rate_hz)
     dt_phys = 1.0 / scenario.physics_rate_hz
     dt_ctrl = dt_phys * ctrl_every
     n_ctrl = int(round(scenario.duration / dt_ctrl))

@@ -208,10 +208,10 @@ def declare_vehicle(node, default, prefix='vehicle'):
 
     ``default`` (a VehicleParams) gives the defaults, e.g. a scenario's vehicle.
     """
-    from quad_fntsmc.core.vehicle import _SCALAR_RANGES, _VECTOR_RANGES, VehicleParams
+    from quad_fntsmc.core.vehicle import SCALAR_RANGES, VECTOR_RANGES, VehicleParams
     values = {}
     for name, value in default.to_mapping().items():
-        info = _SCALAR_RANGES.get(name) or _VECTOR_RANGES.get(name)
+        info = SCALAR_RANGES.get(name) or VECTOR_RANGES.get(name)
         text = f'{prefix} (VehicleParams.{name}): {info[-1] if info else name}'
         if isinstance(value, list):
             node.declare_parameter(f'{prefix}.{name}', [float(v) for v in value],

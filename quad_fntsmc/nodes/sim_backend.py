@@ -7,7 +7,7 @@ A backend is what the plant node steps: ``reset()``, ``step(thrust, torque, dura
 
 import numpy as np
 
-from quad_fntsmc.core.disturbance import _VEC3, Disturbance
+from quad_fntsmc.core.disturbance import VECTOR_FIELDS, Disturbance
 from quad_fntsmc.core.sim import Plant, SensorNoise
 from quad_fntsmc.core.types import State
 from quad_fntsmc.core.vehicle import VehicleParams
@@ -63,8 +63,9 @@ class SimBackend:
                                      0.0, 1e7, read_only=True),
                   'seed': declare(node, 'disturbance.seed', int(default.seed),
                                   'turbulence seed', 0, 2 ** 31 - 1, read_only=True)}
-        for name, (_, _, text) in _VEC3.items():
-            node.declare_parameter(f'disturbance.{name}', [float(v) for v in getattr(default, name)],
+        for name, (_, _, text) in VECTOR_FIELDS.items():
+            value = [float(v) for v in getattr(default, name)]
+            node.declare_parameter(f'disturbance.{name}', value,
                                    descriptor(f'{text}, 3 values', read_only=True,
                                               dynamic_typing=True))
             values[name] = as_python(node.get_parameter(f'disturbance.{name}').value)

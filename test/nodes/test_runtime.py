@@ -112,7 +112,9 @@ def test_hover_goal_pose_and_runtime_gains(launch, probe, tmp_path):
     goal.header.frame_id = 'odom'
     goal.pose.position.x, goal.pose.position.y, goal.pose.position.z = 1.0, -0.5, 1.5
     goal.pose.orientation.w = 1.0
-    time.sleep(0.5)
+    # a single message is only delivered once discovery has matched the trajectory node
+    assert probe.wait_for(lambda: goal_pub.get_subscription_count() > 0, 15.0)
+    time.sleep(0.2)
     goal_pub.publish(goal)
     target = np.array([1.0, -0.5, 1.5])
     assert wait_near(probe, truth, target, 0.05, 30.0, 1.0), latest_position(probe, truth)
@@ -161,7 +163,8 @@ def test_failsafes_on_lost_odometry_and_nan_input(launch, probe, tmp_path):
     bad.pose.pose.position.x = float('nan')
     bad.pose.pose.orientation.w = 1.0
     pub = probe.node.create_publisher(Odometry, f'{ns}/odom', 10)
-    time.sleep(0.5)
+    assert probe.wait_for(lambda: pub.get_subscription_count() >= 2, 15.0)   # both controllers
+    time.sleep(0.2)
     for _ in range(5):
         pub.publish(bad)
         time.sleep(0.05)
