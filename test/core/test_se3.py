@@ -17,6 +17,7 @@ from quad_fntsmc.core.gains import validate_gains
 from quad_fntsmc.core.mathutil import euler_to_quat, quat_to_rot
 from quad_fntsmc.core.vehicle import VehicleParams
 from quad_fntsmc.errors import ConfigError
+from rigid_body import hover_ref, rk4  # noqa: E402  (test/core helper)
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'gains_se3.yaml'
 VEH = VehicleParams()
@@ -40,42 +41,6 @@ def merged(over=None):
 def packs(over=None, vehicle=VEH):
     g = merged(over)
     return se3.pack_position(g['position'], vehicle), se3.pack_attitude(g['attitude'], vehicle)
-
-
-# ------------------------------------------------------------------ tiny rigid-body plant
-def _deriv(x, f, tau, veh, dist_acc):
-    q, w = x[6:10], x[10:13]
-    r = np.empty((3, 3))
-    quat_to_rot(q, r)
-    j = np.array(veh.inertia)
-    xd = np.zeros(13)
-    xd[0:3] = x[3:6]
-    xd[3:6] = f / veh.mass * r[:, 2] - np.array([0.0, 0.0, veh.gravity]) + dist_acc
-    qx, qy, qz, qw = q
-    wx, wy, wz = w
-    xd[6] = 0.5 * (qw * wx + qy * wz - qz * wy)
-    xd[7] = 0.5 * (qw * wy + qz * wx - qx * wz)
-    xd[8] = 0.5 * (qw * wz + qx * wy - qy * wx)
-    xd[9] = 0.5 * (-qx * wx - qy * wy - qz * wz)
-    xd[10:13] = (tau - np.cross(w, j * w)) / j
-    return xd
-
-
-def rk4(x, dt, f, tau, veh, dist_acc):
-    k1 = _deriv(x, f, tau, veh, dist_acc)
-    k2 = _deriv(x + 0.5 * dt * k1, f, tau, veh, dist_acc)
-    k3 = _deriv(x + 0.5 * dt * k2, f, tau, veh, dist_acc)
-    k4 = _deriv(x + dt * k3, f, tau, veh, dist_acc)
-    xn = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    xn[6:10] /= np.linalg.norm(xn[6:10])
-    return xn
-
-
-def hover_ref(p=(0.0, 0.0, 1.0), yaw=0.0):
-    ref = np.zeros(L.REF_SIZE)
-    ref[L.RP] = p
-    ref[L.RYAW] = yaw
-    return ref
 
 
 def state(p=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0)):
