@@ -8,8 +8,13 @@ cache. ``$NUMBA_CACHE_DIR``, when set by the user, is respected as is.
 
 import hashlib
 import os
+import shutil
 import tempfile
+import time
 from pathlib import Path
+
+PRUNE_AFTER_S = 14 * 24 * 3600.0
+"""Cache folders of other source versions unused for this long [s] are removed."""
 
 
 def cache_dir():
@@ -24,6 +29,20 @@ def cache_dir():
     return os.path.join(base, 'quad_fntsmc', 'numba-' + digest.hexdigest()[:16])
 
 
+def prune(current, max_age_s=PRUNE_AFTER_S):
+    """Remove sibling ``numba-*`` folders (other source versions) not touched for ``max_age_s``."""
+    parent = os.path.dirname(current)
+    try:
+        entries = list(os.scandir(parent))
+    except OSError:
+        return
+    now = time.time()
+    for entry in entries:
+        if (entry.name.startswith('numba-') and entry.path != current and entry.is_dir()
+                and now - entry.stat().st_mtime > max_age_s):
+            shutil.rmtree(entry.path, ignore_errors=True)
+
+
 def configure():
     """Set numba's cache folder before any kernel is compiled (idempotent)."""
     if os.environ.get('NUMBA_CACHE_DIR'):
@@ -32,6 +51,7 @@ def configure():
     path = cache_dir()
     numba.config.CACHE_DIR = path
     os.environ['NUMBA_CACHE_DIR'] = path    # child processes (nodes) share it
+    prune(path)
     return path
 
 
