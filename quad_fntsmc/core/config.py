@@ -1,6 +1,7 @@
 """Locating and reading the package's YAML files (source checkout, pip or colcon install)."""
 
 import os
+from dataclasses import fields
 from pathlib import Path
 
 import yaml
@@ -57,3 +58,14 @@ def load_yaml(path):
         msg = f'{path}: expected a mapping at the top level, got {type(data).__name__}'
         raise ConfigError(msg)
     return data
+
+
+def dataclass_from_mapping(cls, values):
+    """``cls(**values)`` for a validated frozen dataclass; unknown keys raise ConfigError."""
+    values = dict(values or {})
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        msg = f'{cls.__name__}: unknown field(s) {unknown}; known: {sorted(known)}'
+        raise ConfigError(msg)
+    return cls(**values)

@@ -60,6 +60,7 @@ from dataclasses import dataclass, fields
 import numba
 import numpy as np
 
+from quad_fntsmc.core.config import dataclass_from_mapping
 from quad_fntsmc.core.mathutil import JIT
 from quad_fntsmc.errors import ConfigError
 
@@ -236,13 +237,7 @@ class Disturbance:
     @classmethod
     def from_mapping(cls, values):
         """Build from a mapping (e.g. YAML); unknown keys raise ConfigError."""
-        values = dict(values or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            msg = f'Disturbance: unknown field(s) {unknown}; known: {sorted(known)}'
-            raise ConfigError(msg)
-        return cls(**values)
+        return dataclass_from_mapping(cls, values)
 
     def to_mapping(self):
         """Plain mapping of the fields (lists instead of tuples, for YAML / JSON)."""

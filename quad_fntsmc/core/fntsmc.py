@@ -48,7 +48,8 @@ from quad_fntsmc.core import rbf
 from quad_fntsmc.core.gains import GainGroup, GainSpec
 from quad_fntsmc.core.manifold import kappa, theta_k, theta_prime_k
 from quad_fntsmc.core.mathutil import JIT, all_finite, sig, wrap_pi
-from quad_fntsmc.core.setpoint import acceleration_to_attsp, limit_acceleration
+from quad_fntsmc.core.setpoint import (acceleration_to_attsp, check_thrust_fractions,
+                                       limit_acceleration)
 from quad_fntsmc.errors import ConfigError
 
 # ---------------------------------------------------------------------------------------------
@@ -470,12 +471,6 @@ def _rbfnn_group(unit, angle):
     ))
 
 
-def _limits_pos_check(v):
-    if v['thrust_min'] >= v['thrust_max']:
-        msg = (f"limits.thrust_min ({v['thrust_min']:g}) must be below limits.thrust_max "
-               f"({v['thrust_max']:g}) (fractions of the nominal maximum thrust)")
-        raise ConfigError(msg)
-
 
 POSITION_GROUPS = {
     'fntsmc': _fntsmc_group('position', 'm/s^2', False),
@@ -487,7 +482,7 @@ POSITION_GROUPS = {
                  'maximum thrust [-]', high_open=True),
         GainSpec('thrust_max', 0.0, 1.0, 'maximum collective thrust, fraction of the nominal '
                  'maximum thrust [-]', low_open=True),
-    ), _limits_pos_check),
+    ), check_thrust_fractions),
 }
 """Position-half gain groups (3-vectors per axis [x, y, z])."""
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from quad_fntsmc.core.config import dataclass_from_mapping
 from quad_fntsmc.core.mathutil import GRAVITY
 from quad_fntsmc.errors import ConfigError
 
@@ -108,20 +109,15 @@ class VehicleParams:
                    f'({self.omega_max:g}) [rad/s]')
             raise ConfigError(msg)
         ixx, iyy, izz = self.inertia
-        if ixx + iyy < izz * (1 - 1e-9) or ixx + izz < iyy * (1 - 1e-9) or iyy + izz < ixx * (1 - 1e-9):
+        tol = 1 - 1e-9
+        if ixx + iyy < izz * tol or ixx + izz < iyy * tol or iyy + izz < ixx * tol:
             msg = f'VehicleParams.inertia {self.inertia}: violates the triangle inequality'
             raise ConfigError(msg)
 
     @classmethod
     def from_mapping(cls, values):
         """Build from a mapping (e.g. YAML); unknown keys raise ConfigError."""
-        values = dict(values or {})
-        known = {f.name for f in fields(cls) }
-        unknown = sorted(set(values) - known)
-        if unknown:
-            msg = f'VehicleParams: unknown field(s) {unknown}; known: {sorted(known)}'
-            raise ConfigError(msg)
-        return cls(**values)
+        return dataclass_from_mapping(cls, values)
 
     def to_mapping(self):
         """Plain mapping of the public fields (for YAML / JSON)."""

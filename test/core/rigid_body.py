@@ -1,13 +1,40 @@
-"""A tiny self-contained rigid-body plant for controller unit tests.
+"""Helpers of the baseline-controller unit tests: gain files and a tiny rigid-body plant.
 
-Ideal thrust along body +z and ideal torque, RK4; no rotors, no drag: the tests that use it depend
-only on the controller under test.
+The plant has ideal thrust along body +z and ideal torque, RK4; no rotors, no drag: the tests
+that use it depend only on the controller under test.
 """
 
+from pathlib import Path
+
 import numpy as np
+import yaml
 
 from quad_fntsmc.core import layout as L
 from quad_fntsmc.core.mathutil import quat_to_rot
+
+CONFIG_DIR = Path(__file__).resolve().parents[2] / 'config'
+
+
+def gain_defaults(name):
+    """The default gains of ``config/gains_<name>.yaml`` (a fresh mapping every call)."""
+    with open(CONFIG_DIR / f'gains_{name}.yaml', encoding='utf-8') as fh:
+        return yaml.safe_load(fh)
+
+
+def merged_gains(name, over=None):
+    """Defaults of ``name`` with ``{half: {group: {gain: value}}}`` overrides applied."""
+    g = gain_defaults(name)
+    for half, groups in (over or {}).items():
+        for grp, vals in groups.items():
+            g[half][grp].update(vals)
+    return g
+
+
+def packed(module, name, vehicle, over=None):
+    """(position params, attitude params) of a controller module with merged gains."""
+    g = merged_gains(name, over)
+    return (module.pack_position(g['position'], vehicle),
+            module.pack_attitude(g['attitude'], vehicle))
 
 
 def _deriv(x, f, tau, veh, dist_acc):

@@ -5,11 +5,9 @@ The plant is a tiny self-contained rigid body (ideal thrust along body +z, ideal
 """
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from quad_fntsmc.core import layout as L
 from quad_fntsmc.core import se3
@@ -17,30 +15,23 @@ from quad_fntsmc.core.gains import validate_gains
 from quad_fntsmc.core.mathutil import euler_to_quat, quat_to_rot
 from quad_fntsmc.core.vehicle import VehicleParams
 from quad_fntsmc.errors import ConfigError
-from rigid_body import hover_ref, rk4  # noqa: E402  (test/core helper)
+from rigid_body import gain_defaults, hover_ref, merged_gains, packed, rk4  # test/core helper
 
-CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'gains_se3.yaml'
 VEH = VehicleParams()
 DT_PHYS = 1e-3
 CTRL_EVERY = 2            # 500 Hz control
 
 
 def defaults():
-    with open(CONFIG, encoding='utf-8') as fh:
-        return yaml.safe_load(fh)
+    return gain_defaults('se3')
 
 
 def merged(over=None):
-    g = defaults()
-    for half, groups in (over or {}).items():
-        for grp, vals in groups.items():
-            g[half][grp].update(vals)
-    return g
+    return merged_gains('se3', over)
 
 
 def packs(over=None, vehicle=VEH):
-    g = merged(over)
-    return se3.pack_position(g['position'], vehicle), se3.pack_attitude(g['attitude'], vehicle)
+    return packed(se3, 'se3', vehicle, over)
 
 
 def state(p=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0)):
