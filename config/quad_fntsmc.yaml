@@ -14,6 +14,7 @@
 /**/trajectory:
   ros__parameters:
     rate_hz: 100.0             # [Hz] real-time publish rate (lockstep: every /clock tick)
+    lockstep_lookahead_steps: 4  # lockstep: references published this many steps ahead of /clock
     # kind (hover | step | circle | helix | figure8 | waypoints) and its <kind>.<name> parameters
     # come from the scenario (default kind: hover at [0, 0, 1] m); set them here to override.
     goal.max_speed: 1.0        # [m/s] peak speed of goal_pose / parameter-change transfers
@@ -85,6 +86,7 @@
 /**/plant:
   ros__parameters:
     lockstep_resend_s: 0.5     # [s] wall: re-publish a step nobody answered
+    lockstep_wait_subscribers: 0  # lockstep: hold step 0 until ground_truth/odom has this many subscribers (the launcher sets 1 for its monitor)
     # Not listed (command line / launcher): backend (sim; mavlink refused until the MAVLink
     # issue), publish_clock (true: exactly one plant per graph owns /clock), duration_s (0 = run
     # forever, else from the scenario), exit_on_finish (false), control/physics rates, seed,

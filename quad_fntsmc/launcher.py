@@ -300,9 +300,12 @@ def _fmt(value):
     return str(value)
 
 
-def node_parameters(cfg, node):
-    """The ``-p`` overrides each node gets (docs/interfaces.md, Parameters)."""
-    p = {'lockstep': cfg.lockstep, 'use_sim_time': cfg.lockstep and node != 'plant'}
+def node_parameters(cfg, node, monitored=False):
+    """The ``-p`` overrides each node gets (docs/interfaces.md, Parameters); ``monitored``: the
+    launcher's monitor subscribes ``ground_truth/odom`` and must see the first lockstep step."""
+    # lockstep: the controllers take time from their inputs' stamps (StampClock), so only the
+    # trajectory needs /clock; sim time in the controllers would only cost a wake-up per step
+    p = {'lockstep': cfg.lockstep, 'use_sim_time': cfg.lockstep and node == 'trajectory'}
     if cfg.scenario:
         p['scenario'] = cfg.scenario
     if node == 'trajectory' and cfg.trajectory_kind:
@@ -313,10 +316,11 @@ def node_parameters(cfg, node):
         p['publish_clock'] = cfg.lockstep  # real time: every node on the wall clock
         p['duration_s'] = cfg.duration_s + PLANT_DURATION_MARGIN_S
         p['exit_on_finish'] = False
+        p['lockstep_wait_subscribers'] = int(cfg.lockstep and monitored)
     return p
 
 
-def write_overrides(cfg, directory):
+def write_overrides(cfg, directory, monitored=False):
     """A params file with every node's launch overrides; returns its path.
 
     Needed because rcl applies ``-p`` values as ``/**`` parameters, which a node-specific entry
@@ -324,20 +328,21 @@ def write_overrides(cfg, directory):
     the main one with ``/**/<node>`` entries, so its values win.
     """
     import yaml
-    data = {f'/**/{node}': {'ros__parameters': node_parameters(cfg, node)} for node, _m in NODES}
+    data = {f'/**/{node}': {'ros__parameters': node_parameters(cfg, node, monitored)}
+            for node, _m in NODES}
     path = Path(directory) / 'launch_overrides.yaml'
     path.write_text('# written by quad-fntsmc launch\n' + yaml.safe_dump(data, sort_keys=False))
     return path
 
 
-def node_command(cfg, node, module, python=None, overrides_file=None):
+def node_command(cfg, node, module, python=None, overrides_file=None, monitored=False):
     """argv of one node process (the ``-p`` overrides are repeated in ``overrides_file``)."""
     argv = [python or sys.executable, '-m', f'quad_fntsmc.nodes.{module}', '--ros-args',
             '--params-file', str(cfg.params_file)]
     if overrides_file is not None:
         argv += ['--params-file', str(overrides_file)]
     argv += ['-r', f'__ns:={cfg.namespace}']
-    for key, value in node_parameters(cfg, node).items():
+    for key, value in node_parameters(cfg, node, monitored).items():
         argv += ['-p', f'{key}:={_fmt(value)}']
     return argv
 
@@ -505,14 +510,15 @@ def run(cfg, args):
     warm_numba_cache(cfg)
     scratch = tempfile.mkdtemp(prefix='quad_fntsmc_launch_')
     try:
-        return _run(cfg, args, write_overrides(cfg, scratch))
+        return _run(cfg, args, write_overrides(cfg, scratch, monitored=True))
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
 def _run(cfg, args, overrides_file):
     from quad_fntsmc import recording
-    children = [Child(name, node_command(cfg, name, module, overrides_file=overrides_file))
+    children = [Child(name, node_command(cfg, name, module, overrides_file=overrides_file,
+                                         monitored=True))
                 for name, module in NODES]
     group = ProcessGroup(children, env=child_env(), echo=not args.quiet)
     monitor = Monitor(cfg, record=bool(args.record))

@@ -102,7 +102,11 @@ def test_node_command_lockstep():
     assert traj['use_sim_time'] == 'true' and traj['kind'] == 'hover'
     pos = dict(a.split(':=') for a in launcher.node_command(_cfg(), 'position_controller',
                                                             'm')[9::2])
-    assert pos['controller'] == 'pid' and pos['use_sim_time'] == 'true'
+    # lockstep controllers take time from their inputs' stamps: no /clock subscription
+    assert pos['controller'] == 'pid' and pos['use_sim_time'] == 'false'
+    assert params['lockstep_wait_subscribers'] == '0'
+    monitored = launcher.node_command(_cfg(), 'plant', 'plant_node', monitored=True)
+    assert dict(a.split(':=') for a in monitored[9::2])['lockstep_wait_subscribers'] == '1'
 
 
 def test_node_command_real_time_without_scenario():

@@ -33,18 +33,23 @@ def wall_timer(node, period_s, callback):
 
 
 def make_executor():
-    """The SingleThreadedExecutor; QUAD_FNTSMC_EXECUTOR=events tries rclpy's EventsExecutor.
+    """The node executor: :class:`~quad_fntsmc.nodes.executor.LeanExecutor` by default.
 
-    (Jazzy's experimental EventsExecutor stalled the lockstep graph and ignored SIGTERM here.)
+    ``QUAD_FNTSMC_EXECUTOR=single`` selects rclpy's SingleThreadedExecutor, ``events`` rclpy's
+    experimental EventsExecutor (in Jazzy it stalled the lockstep graph and ignored SIGTERM here).
     """
-    if os.environ.get('QUAD_FNTSMC_EXECUTOR', '') == 'events':
+    choice = os.environ.get('QUAD_FNTSMC_EXECUTOR', '')
+    if choice == 'events':
         try:
             from rclpy.experimental import EventsExecutor
             return EventsExecutor()
         except ImportError:
             pass
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor()
+    if choice == 'single':
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+    from quad_fntsmc.nodes.executor import LeanExecutor
+    return LeanExecutor()
 
 
 def run(node_cls, args=None):

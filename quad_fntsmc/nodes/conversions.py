@@ -1,20 +1,20 @@
 """Message <-> core value-object conversions, in one place (frames: docs/interfaces.md).
 
 World ``odom`` is ENU, body ``base_link`` is FLU, quaternions (x, y, z, w) body -> world, SI units.
-Every ``*_from_msg`` returns ``None`` when a field is NaN/inf (the caller drops and counts it);
-every ``*_msg`` builder is only called with finite values (the nodes guard before publishing).
+The high-rate streams are handled in serialized form (:mod:`quad_fntsmc.nodes.cdr`): every
+``*_from_cdr`` returns ``(stamp ns, value)`` with value ``None`` when a field is NaN/inf (the
+caller drops and counts it) and raises :class:`~quad_fntsmc.nodes.cdr.CdrError` for a malformed
+payload; every ``*_cdr`` builder is only called with finite values (the nodes guard before
+publishing) and returns the bytes to publish.
 """
 
 import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import (Quaternion, Transform, Twist, Vector3, Vector3Stamped,
-                               WrenchStamped)
-from nav_msgs.msg import Odometry
-from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from quad_fntsmc.core.types import AttitudeSetpoint, Reference, State
+from quad_fntsmc.nodes import cdr
 
 WORLD_FRAME = 'odom'
 BODY_FRAME = 'base_link'
@@ -59,16 +59,8 @@ def quaternion_yaw(q):
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-def _v3(v):
-    return Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
-
-
 def _arr3(v):
     return np.array([v.x, v.y, v.z], dtype=np.float64)
-
-
-def _quat(q):
-    return Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
 
 
 def _arr4(q):
@@ -81,141 +73,142 @@ def finite(*arrays):
 
 
 # ----- odometry ------------------------------------------------------------------------------
-def odometry_msg(state, t_s, pose_var=0.0, twist_var=0.0):
-    """nav_msgs/Odometry (REP-105) of a core State: twist in base_link FLU (State v is ENU)."""
-    msg = Odometry()
-    msg.header.stamp = time_msg(t_s)
-    msg.header.frame_id = WORLD_FRAME
-    msg.child_frame_id = BODY_FRAME
-    p = msg.pose.pose
-    p.position.x, p.position.y, p.position.z = (float(v) for v in state.position)
-    p.orientation = _quat(state.quaternion)
-    v_body = rotation_matrix(state.quaternion).T @ state.velocity
-    msg.twist.twist.linear = _v3(v_body)
-    msg.twist.twist.angular = _v3(state.angular_velocity)
-    msg.pose.covariance = _diag6(pose_var)
-    msg.twist.covariance = _diag6(twist_var)
-    return msg
-
-
-def _diag6(var):
+def diagonal_covariance(var):
+    """36 row-major values with ``var`` (scalar or 6 values) on the diagonal."""
     var = np.broadcast_to(np.asarray(var, dtype=np.float64), (6,))
     cov = np.zeros(36)
     cov[::7] = var
-    return cov
+    return tuple(cov.tolist())
 
 
-def state_from_odometry(msg):
-    """Core State (velocity rotated into world ENU) or None if a field is NaN/inf or q is zero."""
-    p = msg.pose.pose.position
-    pos = np.array([p.x, p.y, p.z])
-    q = _arr4(msg.pose.pose.orientation)
-    v_body = _arr3(msg.twist.twist.linear)
-    w = _arr3(msg.twist.twist.angular)
-    if not finite(pos, q, v_body, w) or np.linalg.norm(q) < 1e-9:
-        return None
-    q = q / np.linalg.norm(q)
-    return State(pos, rotation_matrix(q) @ v_body, q, w)
+ZERO_COVARIANCE = diagonal_covariance(0.0)
+
+
+def odometry_cdr(state, stamp_ns, pose_covariance=ZERO_COVARIANCE,
+                 twist_covariance=ZERO_COVARIANCE):
+    """nav_msgs/Odometry (REP-105) of a core State: twist in base_link FLU (State v is ENU)."""
+    q = state.quaternion
+    v_body = rotation_matrix(q).T @ state.velocity
+    p, w = state.position, state.angular_velocity
+    return cdr.encode_odometry(
+        stamp_ns, WORLD_FRAME, BODY_FRAME,
+        (float(p[0]), float(p[1]), float(p[2]), float(q[0]), float(q[1]), float(q[2]),
+         float(q[3])), pose_covariance,
+        (float(v_body[0]), float(v_body[1]), float(v_body[2]), float(w[0]), float(w[1]),
+         float(w[2])), twist_covariance)
+
+
+def _all_finite(values):
+    return all(math.isfinite(v) for v in values)
+
+
+def state_from_odometry_cdr(buf):
+    """(stamp ns, core State with velocity rotated into world ENU); State None if a field is
+    NaN/inf or the quaternion is zero."""
+    stamp, _frame, _child, pose, twist = cdr.decode_odometry(buf)
+    if not (_all_finite(pose) and _all_finite(twist)):
+        return stamp, None
+    q = np.array(pose[3:])
+    norm = math.sqrt(float(q @ q))
+    if norm < 1e-9:
+        return stamp, None
+    q /= norm
+    return stamp, State(np.array(pose[:3]), rotation_matrix(q) @ np.array(twist[:3]), q,
+                        np.array(twist[3:]))
 
 
 # ----- reference -----------------------------------------------------------------------------
-def reference_msg(ref, t_s):
-    """trajectory_msgs/MultiDOFJointTrajectory (one point, joints base_link + jerk_snap)."""
-    msg = MultiDOFJointTrajectory()
-    msg.header.stamp = time_msg(t_s)
-    msg.header.frame_id = WORLD_FRAME
-    msg.joint_names = [BODY_FRAME, JERK_SNAP_JOINT]
-    pt = MultiDOFJointTrajectoryPoint()
-    pt.transforms = [Transform(translation=_v3(ref.position), rotation=_quat(yaw_quaternion(ref.yaw))),
-                     Transform()]
-    pt.velocities = [Twist(linear=_v3(ref.velocity), angular=Vector3(z=float(ref.yaw_rate))),
-                     Twist(linear=_v3(ref.jerk))]
-    pt.accelerations = [Twist(linear=_v3(ref.acceleration), angular=Vector3(z=float(ref.yaw_acc))),
-                        Twist(linear=_v3(ref.snap))]
-    msg.points = [pt]
-    return msg
+def reference_cdr(ref, stamp_ns):
+    """MultiDOFJointTrajectory (one point, joints base_link + jerk_snap) of a core Reference."""
+    p, v, a, j, s = ref.position, ref.velocity, ref.acceleration, ref.jerk, ref.snap
+    qz, qw = math.sin(0.5 * ref.yaw), math.cos(0.5 * ref.yaw)
+    return cdr.encode_multidof(
+        stamp_ns, WORLD_FRAME, (BODY_FRAME, JERK_SNAP_JOINT),
+        ((float(p[0]), float(p[1]), float(p[2]), 0.0, 0.0, qz, qw),
+         (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)),
+        ((float(v[0]), float(v[1]), float(v[2]), 0.0, 0.0, float(ref.yaw_rate)),
+         (float(j[0]), float(j[1]), float(j[2]), 0.0, 0.0, 0.0)),
+        ((float(a[0]), float(a[1]), float(a[2]), 0.0, 0.0, float(ref.yaw_acc)),
+         (float(s[0]), float(s[1]), float(s[2]), 0.0, 0.0, 0.0)))
 
 
-def reference_from_msg(msg):
-    """Core Reference from the first point (jerk/snap from joint ``jerk_snap`` if present)."""
-    if not msg.points or not msg.points[0].transforms:
-        return None
-    pt = msg.points[0]
-    tf = pt.transforms[0]
-    pos = _arr3(tf.translation)
-    q = _arr4(tf.rotation)
-    vel = _arr3(pt.velocities[0].linear) if pt.velocities else np.zeros(3)
-    yaw_rate = pt.velocities[0].angular.z if pt.velocities else 0.0
-    acc = _arr3(pt.accelerations[0].linear) if pt.accelerations else np.zeros(3)
-    yaw_acc = pt.accelerations[0].angular.z if pt.accelerations else 0.0
-    jerk, snap = np.zeros(3), np.zeros(3)
-    names = list(msg.joint_names)
+def reference_from_cdr(buf):
+    """(stamp ns, core Reference) from the first point (jerk/snap from joint ``jerk_snap`` if
+    present); Reference None if malformed (no point/transform), non-finite or q is zero."""
+    stamp, _frame, names, point = cdr.decode_multidof(buf)
+    if point is None or not point[0]:
+        return stamp, None
+    transforms, vels, accs = point
+    tf = transforms[0]
+    vel = vels[0] if vels else (0.0,) * 6
+    acc = accs[0] if accs else (0.0,) * 6
+    jerk = snap = (0.0,) * 6
     if JERK_SNAP_JOINT in names:
         i = names.index(JERK_SNAP_JOINT)
-        if len(pt.velocities) > i:
-            jerk = _arr3(pt.velocities[i].linear)
-        if len(pt.accelerations) > i:
-            snap = _arr3(pt.accelerations[i].linear)
-    if not finite(pos, q, vel, acc, jerk, snap, [yaw_rate, yaw_acc]) or np.linalg.norm(q) < 1e-9:
-        return None
-    return Reference(pos, vel, acc, jerk, snap, quaternion_yaw(q / np.linalg.norm(q)),
-                     yaw_rate, yaw_acc)
+        jerk = vels[i] if len(vels) > i else jerk
+        snap = accs[i] if len(accs) > i else snap
+    if not all(_all_finite(x) for x in (tf, vel, acc, jerk, snap)):
+        return stamp, None
+    q = tf[3:]
+    if math.sqrt(sum(c * c for c in q)) < 1e-9:
+        return stamp, None
+    return stamp, Reference(np.array(tf[:3]), np.array(vel[:3]), np.array(acc[:3]),
+                            np.array(jerk[:3]), np.array(snap[:3]), quaternion_yaw(q),
+                            vel[5], acc[5])
 
 
 # ----- attitude setpoint -------------------------------------------------------------------
-def setpoint_msg(sp, t_s):
-    """MultiDOFJointTrajectory of an AttitudeSetpoint: rotation = q_d, translation = (0, 0, T)."""
-    msg = MultiDOFJointTrajectory()
-    msg.header.stamp = time_msg(t_s)
-    msg.header.frame_id = WORLD_FRAME
-    msg.joint_names = [BODY_FRAME]
-    pt = MultiDOFJointTrajectoryPoint()
-    pt.transforms = [Transform(translation=Vector3(z=float(sp.thrust)),
-                               rotation=_quat(sp.quaternion))]
-    pt.velocities = [Twist(angular=_v3(sp.body_rate))]
-    pt.accelerations = [Twist(angular=_v3(sp.body_accel))]
-    msg.points = [pt]
-    return msg
+def setpoint_cdr(sp, stamp_ns):
+    """MultiDOFJointTrajectory of an AttitudeSetpoint: rotation = q_d, translation = (0, 0, T),
+    velocities[0].angular = body rate, accelerations[0].angular = body acceleration."""
+    q, r, a = sp.quaternion, sp.body_rate, sp.body_accel
+    return cdr.encode_multidof(
+        stamp_ns, WORLD_FRAME, (BODY_FRAME,),
+        ((0.0, 0.0, float(sp.thrust), float(q[0]), float(q[1]), float(q[2]), float(q[3])),),
+        ((0.0, 0.0, 0.0, float(r[0]), float(r[1]), float(r[2])),),
+        ((0.0, 0.0, 0.0, float(a[0]), float(a[1]), float(a[2])),))
 
 
-def setpoint_from_msg(msg):
-    """Core AttitudeSetpoint, or None if malformed / non-finite / negative thrust."""
-    if not msg.points or not msg.points[0].transforms:
-        return None
-    pt = msg.points[0]
-    thrust = pt.transforms[0].translation.z
-    q = _arr4(pt.transforms[0].rotation)
-    rate = _arr3(pt.velocities[0].angular) if pt.velocities else np.zeros(3)
-    accel = _arr3(pt.accelerations[0].angular) if pt.accelerations else np.zeros(3)
-    if not finite([thrust], q, rate, accel) or thrust < 0.0 or np.linalg.norm(q) < 1e-9:
-        return None
-    return AttitudeSetpoint(thrust, q / np.linalg.norm(q), rate, accel, True)
+def setpoint_from_cdr(buf):
+    """(stamp ns, core AttitudeSetpoint); None if malformed, non-finite or negative thrust."""
+    stamp, _frame, _names, point = cdr.decode_multidof(buf)
+    if point is None or not point[0]:
+        return stamp, None
+    transforms, vels, accs = point
+    tf = transforms[0]
+    rate = vels[0][3:] if vels else (0.0,) * 3
+    accel = accs[0][3:] if accs else (0.0,) * 3
+    thrust = tf[2]
+    if not (_all_finite(tf) and _all_finite(rate) and _all_finite(accel)) or thrust < 0.0:
+        return stamp, None
+    q = np.array(tf[3:])
+    norm = math.sqrt(float(q @ q))
+    if norm < 1e-9:
+        return stamp, None
+    return stamp, AttitudeSetpoint(thrust, q / norm, np.array(rate), np.array(accel), True)
 
 
 # ----- wrench ----------------------------------------------------------------------------------
-def wrench_msg(thrust, torque, t_s):
+def wrench_cdr(thrust, torque, stamp_ns):
     """geometry_msgs/WrenchStamped in base_link: force.z = thrust [N], torque [N m] FLU."""
-    msg = WrenchStamped()
-    msg.header.stamp = time_msg(t_s)
-    msg.header.frame_id = BODY_FRAME
-    msg.wrench.force.z = float(thrust)
-    msg.wrench.torque = _v3(torque)
-    return msg
+    return cdr.encode_wrench_stamped(stamp_ns, BODY_FRAME, (0.0, 0.0, float(thrust)),
+                                     (float(torque[0]), float(torque[1]), float(torque[2])))
 
 
-def wrench_from_msg(msg):
-    """(thrust [N], torque (3,) [N m]) or None if non-finite."""
-    thrust = msg.wrench.force.z
-    torque = _arr3(msg.wrench.torque)
-    if not finite([thrust], torque):
-        return None
-    return float(thrust), torque
+def wrench_from_cdr(buf):
+    """(stamp ns, (thrust [N], torque (3,) [N m])); value None if non-finite."""
+    stamp, _frame, w = cdr.decode_wrench_stamped(buf)
+    if not _all_finite(w):
+        return stamp, None
+    return stamp, (w[2], np.array(w[3:]))
 
 
-def vector3_msg(v, t_s, frame):
+# ----- side streams ----------------------------------------------------------------------------
+def vector3_cdr(v, stamp_ns, frame):
     """geometry_msgs/Vector3Stamped."""
-    msg = Vector3Stamped()
-    msg.header.stamp = time_msg(t_s)
-    msg.header.frame_id = frame
-    msg.vector = _v3(v)
-    return msg
+    return cdr.encode_vector3_stamped(stamp_ns, frame, (float(v[0]), float(v[1]), float(v[2])))
+
+
+def float64_cdr(value):
+    """std_msgs/Float64."""
+    return cdr.encode_float64(float(value))

@@ -1,9 +1,9 @@
 """Watchdogs and named failsafe states of the controller nodes (docs/interfaces.md, Failsafes).
 
-Ages are measured in *node time* (sim time under ``use_sim_time``), so timeouts scale with the
-lockstep speed (PX4 #14283). A dead plant stops ``/clock`` and with it sim time, so
-:class:`WatchdogClock` keeps counting on the wall clock once the node clock has not advanced for
-``stall_s`` of wall time.
+Ages are measured in *node time* (sim time under ``use_sim_time``; in lockstep the input stamps,
+:class:`StampClock`), so timeouts scale with the lockstep speed (PX4 #14283). A dead plant stops
+sim time, so :class:`WatchdogClock` keeps counting on the wall clock once node time has not
+advanced for ``stall_s`` of wall time.
 """
 
 import enum
@@ -42,9 +42,13 @@ class WatchdogClock:
         self._last_node = None
         self._last_wall = time.monotonic()
 
+    def node_time(self):
+        """The node clock [s] (sim time under ``use_sim_time``)."""
+        return self._node.get_clock().now().nanoseconds * 1e-9
+
     def now(self):
         """Watchdog time [s]: node time, or (node time at stall) + wall time since then."""
-        t = self._node.get_clock().now().nanoseconds * 1e-9
+        t = self.node_time()
         wall = time.monotonic()
         if self._last_node is None or t != self._last_node:
             self._last_node, self._last_wall = t, wall
@@ -56,6 +60,28 @@ class WatchdogClock:
     def stalled(self):
         """True when the node clock has not advanced for more than ``stall_s`` of wall time."""
         return time.monotonic() - self._last_wall > self.stall_s
+
+
+class StampClock(WatchdogClock):
+    """Lockstep watchdog time [s]: the newest input stamp seen, continued on the wall clock once
+    no newer stamp has arrived for ``stall_s`` of wall time (a dead plant).
+
+    In lockstep the controllers take time from their inputs' stamps, as PX4 takes it from the
+    simulator's sensor messages: the failsafe decisions of a step then depend only on the
+    messages, not on when ``/clock`` happened to arrive, so a run is reproducible.
+    """
+
+    def __init__(self, stall_s):
+        super().__init__(None, stall_s)
+        self._stamp_ns = None
+
+    def observe(self, stamp_ns):
+        """An input stamped ``stamp_ns`` [ns] arrived."""
+        if self._stamp_ns is None or stamp_ns > self._stamp_ns:
+            self._stamp_ns = stamp_ns
+
+    def node_time(self):
+        return 0.0 if self._stamp_ns is None else self._stamp_ns * 1e-9
 
 
 class Watchdog:

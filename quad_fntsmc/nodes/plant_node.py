@@ -14,7 +14,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from quad_fntsmc.nodes import conversions as C, diagnostics as D, qos
+from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D, qos
 from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, declare_common, run, wall_timer
 from quad_fntsmc.nodes.params import declare, warn_unknown_overrides
 from quad_fntsmc.nodes.sim_backend import BACKENDS, make_backend
@@ -53,6 +53,10 @@ class PlantNode(Node):
                                       'exit (code 0) when duration_s is reached', read_only=True)
         self.resend_s = declare(self, 'lockstep_resend_s', 0.5, 'lockstep: re-publish the step '
                                 'when no wrench_cmd came within this wall time [s]', 0.01, 60.0)
+        self.wait_subscribers = declare(
+            self, 'lockstep_wait_subscribers', 0, 'lockstep: hold step 0 until ground_truth/odom '
+            'has this many subscribers (a monitor or recorder that must see every step)', 0, 100,
+            read_only=True)
         if self.lockstep and not self.publish_clock:
             msg = 'lockstep: true needs publish_clock: true (the plant drives /clock)'
             raise ConfigError(msg)
@@ -64,7 +68,9 @@ class PlantNode(Node):
         self.state = 'WAITING'
         self.wrench = None
         self.wrench_ns = None
-        self.dropped = self.resends = self.n_sat = 0
+        self.dropped = self.malformed = self.resends = self.n_sat = 0
+        pose_var, twist_var = self.backend.noise_variances()
+        self.covariances = (C.diagonal_covariance(pose_var), C.diagonal_covariance(twist_var))
         self.wall0 = time.monotonic()
         self.progress_wall = time.monotonic()
         self.step_msgs = None
@@ -77,7 +83,7 @@ class PlantNode(Node):
         self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
                                               qos.diagnostics_publisher())
         self.create_subscription(WrenchStamped, 'wrench_cmd', self._on_wrench,
-                                 qos.stream_subscriber(self.lockstep))
+                                 qos.stream_subscriber(self.lockstep), raw=True)
         if self.lockstep:
             wall_timer(self, min(self.resend_s, 0.1), self._check_resend)
             self._publish_step()
@@ -92,16 +98,25 @@ class PlantNode(Node):
         return self.get_clock().now().nanoseconds
 
     # ----- stepping --------------------------------------------------------------------------
-    def _on_wrench(self, msg):
-        w = C.wrench_from_msg(msg)
+    def _on_wrench(self, buf):
+        try:
+            stamp, w = C.wrench_from_cdr(buf)
+        except cdr.CdrError:
+            self.malformed += 1
+            return
         if w is None:
             self.dropped += 1
             return
-        self.wrench, self.wrench_ns = w, C.stamp_ns(msg.header.stamp)
+        self.wrench, self.wrench_ns = w, stamp
         if self.lockstep and self.state != 'FINISHED' and self.wrench_ns == self.k * self.dt_ns:
+            if self._holding():
+                return      # step 0 is answered; the resend timer starts once the audience is in
             self._advance()
             if self.state != 'FINISHED':
                 self._publish_step()
+
+    def _holding(self):
+        return self.k == 0 and self.truth_pub.get_subscription_count() < self.wait_subscribers
 
     def _on_timer(self):
         # real time: integrate the wall time since the last tick (whole control periods, at most
@@ -137,25 +152,31 @@ class PlantNode(Node):
 
     def _publish_step(self):
         ns = self._stamp_ns()
-        t = ns * 1e-9
         truth, meas = self.backend.truth(), self.backend.measure()
         if not (truth.is_finite() and meas.is_finite()):
             self.get_logger().error('plant state is not finite: stopping', throttle_duration_sec=2.0)
             self.state = 'FINISHED'
             return
-        pose_var, twist_var = self.backend.noise_variances()
-        self.step_msgs = (Clock(clock=C.time_msg(t)), C.odometry_msg(truth, t),
-                          C.odometry_msg(meas, t, pose_var, twist_var))
+        self.step_msgs = (cdr.encode_clock(ns), C.odometry_cdr(truth, ns),
+                          C.odometry_cdr(meas, ns, *self.covariances))
         self._send()
 
     def _send(self):
         clock, truth, odom = self.step_msgs
+        self.odom_pub.publish(odom)         # the controllers' input first: it starts the step
         if self.clock_pub is not None:
             self.clock_pub.publish(clock)
-        self.truth_pub.publish(truth)
-        self.odom_pub.publish(odom)
+        if self.truth_pub.get_subscription_count():
+            self.truth_pub.publish(truth)
 
     def _check_resend(self):
+        if self.k == 0 and self.wrench_ns == 0 and self.state == 'WAITING' and \
+                not self._holding():
+            self._send()            # step 0 once more, for the subscriber that just matched
+            self._advance()
+            if self.state != 'FINISHED':
+                self._publish_step()
+            return
         if self.state != 'FINISHED' and self.step_msgs is not None and \
                 time.monotonic() - self.progress_wall > self.resend_s:
             self.resends += 1
@@ -170,6 +191,7 @@ class PlantNode(Node):
                   'sim_time_s': t, 'real_time_factor': t / wall if wall > 0 else 0.0,
                   'wrench_stamp_s': self.wrench_ns * 1e-9 if self.wrench_ns is not None
                   else float('nan'), 'dropped_nonfinite': self.dropped,
+                  'dropped_malformed': self.malformed,
                   'lockstep_resends': self.resends,
                   'saturated_fraction': self.n_sat / max(self.backend.steps, 1),
                   'lockstep': self.lockstep}

@@ -16,10 +16,10 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from quad_fntsmc.core.controllers import CONTROLLER_NAMES, make_position_controller
 from quad_fntsmc.core.types import Reference
 from quad_fntsmc.core.vehicle import VehicleParams
-from quad_fntsmc.nodes import conversions as C, diagnostics as D, qos
+from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D, qos
 from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, declare_common, run, wall_timer
-from quad_fntsmc.nodes.failsafe import (ModeLog, PositionMode as M, RateMeter, Watchdog,
-                                        WatchdogClock, level_setpoint)
+from quad_fntsmc.nodes.failsafe import (ModeLog, PositionMode as M, RateMeter, StampClock,
+                                        Watchdog, WatchdogClock, level_setpoint)
 from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare_vehicle,
                                       warn_unknown_overrides)
 
@@ -56,14 +56,15 @@ class PositionControllerNode(Node):
         self.gain_params = GainParameters(self, self.ctrl)
         warn_unknown_overrides(self)
         self.hover = vehicle.hover_thrust
-        self.clock = WatchdogClock(self, self.cfg.clock_stall_s)
+        self.clock = StampClock(self.cfg.clock_stall_s) if self.lockstep else \
+            WatchdogClock(self, self.cfg.clock_stall_s)
         self.odom_wd = Watchdog(self.cfg.odom_timeout_s)
         self.ref_wd = Watchdog(self.cfg.reference_timeout_s)
         self.mode = ModeLog(self, M.NOMINAL)
         self.state = self.ref = self.hold_ref = None
         self.yaw = 0.0
         self.sp = None
-        self.dropped = self.invalid = 0
+        self.dropped = self.malformed = self.invalid = 0
         self.rate = RateMeter()
         self.period_ns = int(round(1e9 / self.rate_hz))
         self.next_due_ns = None
@@ -78,33 +79,44 @@ class PositionControllerNode(Node):
         self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
                                               qos.diagnostics_publisher())
         sub_qos = qos.stream_subscriber(self.lockstep)
-        self.create_subscription(Odometry, 'odom', self._on_odom, sub_qos)
-        self.create_subscription(MultiDOFJointTrajectory, 'reference', self._on_ref, sub_qos)
+        self.create_subscription(Odometry, 'odom', self._on_odom, sub_qos, raw=True)
+        self.create_subscription(MultiDOFJointTrajectory, 'reference', self._on_ref, sub_qos,
+                                 raw=True)
         if not self.lockstep:
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
         wall_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
     # ----- inputs ----------------------------------------------------------------------------
-    def _on_odom(self, msg):
-        state = C.state_from_odometry(msg)
-        if state is None:
+    def _decode(self, parse, buf):
+        try:
+            stamp, value = parse(buf)
+        except cdr.CdrError:
+            self.malformed += 1
+            return None, None
+        if value is None:
             self.dropped += 1
+        elif self.lockstep:
+            self.clock.observe(stamp)
+        return stamp, value
+
+    def _on_odom(self, buf):
+        stamp, state = self._decode(C.state_from_odometry_cdr, buf)
+        if state is None:
             return
         self.state = state
         self.yaw = C.quaternion_yaw(state.quaternion)
         self.odom_wd.feed(self.clock.now())
         if self.lockstep:
-            self._lockstep(self.odoms, C.stamp_ns(msg.header.stamp), state)
+            self._lockstep(self.odoms, stamp, state)
 
-    def _on_ref(self, msg):
-        ref = C.reference_from_msg(msg)
+    def _on_ref(self, buf):
+        stamp, ref = self._decode(C.reference_from_cdr, buf)
         if ref is None:
-            self.dropped += 1
             return
         self.ref = ref
         self.ref_wd.feed(self.clock.now())
         if self.lockstep:
-            self._lockstep(self.refs, C.stamp_ns(msg.header.stamp), ref)
+            self._lockstep(self.refs, stamp, ref)
 
     def _lockstep(self, store, ns, value):
         if ns in self.done:
@@ -165,25 +177,31 @@ class PositionControllerNode(Node):
             self.invalid += 1
             sp, info = level_setpoint(self.yaw, self.hover), None
         self.sp = sp
-        msg = C.setpoint_msg(sp, stamp_ns * 1e-9)
+        msg = C.setpoint_cdr(sp, stamp_ns)
         self.pub.publish(msg)
         if self.lockstep:
             self.done[stamp_ns] = msg
             while len(self.done) > CACHE:
                 self.done.pop(min(self.done))
         if info is not None and C.finite(info.fhat, info.s, info.weight_norm):
-            self.est_pub.publish(C.vector3_msg(info.fhat, stamp_ns * 1e-9, C.WORLD_FRAME))
-            self.s_pub.publish(C.vector3_msg(info.s, stamp_ns * 1e-9, C.WORLD_FRAME))
-            self.w_pub.publish(Float64(data=float(info.weight_norm)))
+            # side streams: built and sent only when someone listens (each publish costs tens
+            # of microseconds of DDS work per step even with no reader)
+            if self.est_pub.get_subscription_count():
+                self.est_pub.publish(C.vector3_cdr(info.fhat, stamp_ns, C.WORLD_FRAME))
+            if self.s_pub.get_subscription_count():
+                self.s_pub.publish(C.vector3_cdr(info.s, stamp_ns, C.WORLD_FRAME))
+            if self.w_pub.get_subscription_count():
+                self.w_pub.publish(C.float64_cdr(info.weight_norm))
 
     def _publish_diagnostics(self):
         mode = self._update_mode()
         now = self.clock.now()
         level = D.OK if mode == M.NOMINAL else (D.ERROR if mode == M.BLIND_LAND else D.WARN)
         values = {'state': mode.value, 'controller': self.ctrl.name,
-                  'loop_rate_hz': self.rate.read(self.get_clock().now().nanoseconds * 1e-9),
+                  'loop_rate_hz': self.rate.read(self.clock.node_time()),
                   'odom_age_s': self.odom_wd.age(now), 'reference_age_s': self.ref_wd.age(now),
-                  'dropped_nonfinite': self.dropped, 'invalid_outputs': self.invalid,
+                  'dropped_nonfinite': self.dropped, 'dropped_malformed': self.malformed,
+                  'invalid_outputs': self.invalid,
                   'updates': self.rate.total, 'clock_stalled': self.clock.stalled}
         self.diag_pub.publish(D.diagnostic_array(self, level, mode.value, values))
 

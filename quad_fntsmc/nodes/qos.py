@@ -9,11 +9,14 @@ source, e.g. a PX4/MAVROS bridge) and RELIABLE in lockstep, where no step may be
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 STREAM_DEPTH = 5
+PUBLISHER_DEPTH = 50
+"""Publisher history: a reliable reader that falls behind (rosbag, a probe on a loaded machine,
+a lockstep burst) gets the samples from here; a small depth made it lose them."""
 
 
 def stream_publisher():
-    """Odometry, reference, setpoint, wrench, estimates: RELIABLE, KEEP_LAST 5, VOLATILE."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
+    """Odometry, reference, setpoint, wrench, estimates: RELIABLE, KEEP_LAST 50, VOLATILE."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PUBLISHER_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 

@@ -23,7 +23,7 @@ from quad_fntsmc.core import layout as L
 from quad_fntsmc.core.trajectory import MinJerkTransfer, Waypoints, make_trajectory
 from quad_fntsmc.core.types import Reference
 from quad_fntsmc.errors import ConfigError
-from quad_fntsmc.nodes import conversions as C, diagnostics as D, qos
+from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D, qos
 from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, declare_common, run, wall_timer
 from quad_fntsmc.nodes.failsafe import RateMeter
 from quad_fntsmc.nodes.params import as_python, declare, descriptor
@@ -70,6 +70,9 @@ class TrajectoryNode(Node):
                                      ' [rad/s]', 0.01, 20.0)
         self.path_speed = declare(self, 'path.speed', 1.0, 'mean speed along a waypoints path'
                                   ' [m/s] (time allocation)', 0.01, 20.0)
+        self.lookahead = declare(self, 'lockstep_lookahead_steps', 4, 'lockstep: publish the '
+                                 'reference this many steps ahead of /clock (off the critical '
+                                 'path of a step; 0 = on each tick)', 0, 100, read_only=True)
         self._pending = None
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
@@ -78,6 +81,7 @@ class TrajectoryNode(Node):
         self.source = None
         self.t0 = None
         self.t_last_ns = None
+        self.tick_ns = None          # lockstep: the last /clock stamp [ns]
         self.current = None
         self.dropped = 0
         self.rate = RateMeter()
@@ -88,7 +92,7 @@ class TrajectoryNode(Node):
         self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, qos.command_subscriber())
         self.create_subscription(Path, 'waypoints', self._on_path, qos.command_subscriber())
         if self.lockstep:
-            self.create_subscription(Clock, '/clock', self._on_clock, 10)
+            self.create_subscription(Clock, '/clock', self._on_clock, 10, raw=True)
         else:
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
         wall_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
@@ -226,8 +230,24 @@ class TrajectoryNode(Node):
         self.get_logger().info(f'waypoints: {len(pts)} points, {self.source.duration:.2f} s')
 
     # ----- output --------------------------------------------------------------------------
-    def _on_clock(self, msg):
-        self._publish(C.stamp_ns(msg.clock))
+    def _on_clock(self, buf):
+        try:
+            t_ns = cdr.decode_clock(buf)
+        except cdr.CdrError:
+            self.dropped += 1
+            return
+        # the step grid is the spacing of the plant's ticks (k * dt_ns, exact integers): publish
+        # every grid stamp not out yet, up to lookahead steps past this tick, so that the
+        # reference of a step is waiting at the position controller before its odometry
+        prev, self.tick_ns = self.tick_ns, t_ns
+        dt = 0 if prev is None else t_ns - prev
+        if self.t_last_ns is None or not 0 < dt <= 10 ** 9 or t_ns > self.t_last_ns + dt:
+            # first tick, a repeated tick (the plant re-sends a step), a jump or a gap: publish
+            # this tick's reference (again), the grid restarts at the next tick
+            self._publish(t_ns)
+            return
+        for stamp in range(self.t_last_ns + dt, t_ns + self.lookahead * dt + 1, dt):
+            self._publish(stamp)
 
     def _on_timer(self):
         self._publish(self.get_clock().now().nanoseconds)
@@ -244,7 +264,7 @@ class TrajectoryNode(Node):
             return
         self.current, self.t_last_ns = r, t_ns
         self.rate.tick(t)
-        self.pub.publish(C.reference_msg(Reference.from_array(r), t))
+        self.pub.publish(C.reference_cdr(Reference.from_array(r), t_ns))
 
     def _publish_diagnostics(self):
         t = self.get_clock().now().nanoseconds * 1e-9

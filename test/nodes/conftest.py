@@ -123,11 +123,12 @@ class Probe:
 
     def __init__(self, name='probe'):
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
+        from quad_fntsmc.nodes.executor import LeanExecutor
         self.node = rclpy.create_node(name)
         self.lock = threading.Lock()
         self.msgs = {}
-        self.executor = SingleThreadedExecutor()
+        self.subs = {}
+        self.executor = LeanExecutor()      # rclpy's own loses lockstep messages under load
         self.executor.add_node(self.node)
         self._stop = False
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -137,16 +138,21 @@ class Probe:
         while not self._stop:
             self.executor.spin_once(timeout_sec=0.05)
 
-    def record(self, msg_type, topic, qos=None):
-        """Record every message on ``topic`` (RELIABLE, depth 1000 by default)."""
+    def record(self, msg_type, topic, qos=None, raw=False):
+        """Record every message on ``topic`` (RELIABLE, depth 20000 by default); ``raw`` keeps
+        the serialized bytes (cheap enough to keep up with a lockstep graph)."""
         from rclpy.qos import QoSProfile, ReliabilityPolicy
-        qos = qos or QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        qos = qos or QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)
         self.msgs.setdefault(topic, [])
 
         def cb(msg, topic=topic):
             with self.lock:
                 self.msgs[topic].append(msg)
-        self.node.create_subscription(msg_type, topic, cb, qos)
+        self.subs[topic] = self.node.create_subscription(msg_type, topic, cb, qos, raw=raw)
+
+    def matched(self, topic):
+        """True when the recording subscription on ``topic`` has a matched publisher."""
+        return self.subs[topic].get_publisher_count() > 0
 
     def get(self, topic):
         """A copy of the messages received on ``topic``."""

@@ -8,7 +8,7 @@ from conftest import write_params
 
 from quad_fntsmc.core import sim
 from quad_fntsmc.core.scenarios import get_scenario
-from quad_fntsmc.nodes.conversions import reference_from_msg, stamp_ns
+from quad_fntsmc.nodes.conversions import reference_from_cdr, state_from_odometry_cdr
 
 DURATION_S = 12.0   # helix_disturbed: disturbances from t = 10 s, figures from t = 5 s
 NODES = ('trajectory_node', 'position_controller_node', 'attitude_controller_node')
@@ -24,28 +24,31 @@ LOCKSTEP = """
     use_sim_time: false
     duration_s: {duration}
     exit_on_finish: true
+    lockstep_wait_subscribers: 1    # the probe below must see every step
 """
 
 
 def test_lockstep_graph_matches_offline_simulator(launch, probe, tmp_path):
     """rmse_position_m through the graph is within 10 % of the offline run (same duration)."""
     ns = '/ls1'
-    probe.record(Odometry, f'{ns}/ground_truth/odom')
-    probe.record(MultiDOFJointTrajectory, f'{ns}/reference')
+    probe.record(Odometry, f'{ns}/ground_truth/odom', raw=True)
+    probe.record(MultiDOFJointTrajectory, f'{ns}/reference', raw=True)
     params = write_params(tmp_path, LOCKSTEP.format(duration=DURATION_S))
     from conftest import CONFIG
     for module in NODES:
         launch(module, ns, (CONFIG, params))
+    # every reference is published in answer to the plant's /clock: once matched, none is missed
+    assert probe.wait_for(lambda: probe.matched(f'{ns}/reference'), 60.0)
     plant = launch('plant_node', ns, (CONFIG, params))
     assert plant.wait(180.0) == 0, plant.output()[-3000:]
-    assert probe.wait_for(lambda: len(probe.get(f'{ns}/reference')) >= 5500, 10.0)
+    assert probe.wait_for(lambda: len(probe.get(f'{ns}/reference')) >= 5500, 10.0), \
+        (len(probe.get(f'{ns}/reference')), len(probe.get(f'{ns}/ground_truth/odom')))
 
-    truth = {stamp_ns(m.header.stamp): m.pose.pose.position for m in
-             probe.get(f'{ns}/ground_truth/odom')}
-    refs = {stamp_ns(m.header.stamp): reference_from_msg(m) for m in probe.get(f'{ns}/reference')}
+    truth = {stamp: state.position for stamp, state in
+             map(state_from_odometry_cdr, probe.get(f'{ns}/ground_truth/odom'))}
+    refs = dict(map(reference_from_cdr, probe.get(f'{ns}/reference')))
     keys = sorted(k for k in truth if k in refs and k >= 5_000_000_000)
-    err = [np.linalg.norm([truth[k].x - refs[k].position[0], truth[k].y - refs[k].position[1],
-                           truth[k].z - refs[k].position[2]]) for k in keys]
+    err = [np.linalg.norm(truth[k] - refs[k].position) for k in keys]
     rmse_graph = float(np.sqrt(np.mean(np.square(err))))
 
     sc = get_scenario('helix_disturbed').with_(duration=DURATION_S)
@@ -57,8 +60,7 @@ def test_lockstep_graph_matches_offline_simulator(launch, probe, tmp_path):
     # same flight, sample by sample (the graph runs the same kernels on the same inputs)
     t_log = np.round(offline.log['t'] * 1e9).astype(np.int64)
     pos_log = dict(zip(t_log.tolist(), offline.log['position']))
-    devs = [(k, np.linalg.norm(pos_log[k] - [truth[k].x, truth[k].y, truth[k].z]))
-            for k in sorted(truth) if k in pos_log]
+    devs = [(k, np.linalg.norm(pos_log[k] - truth[k])) for k in sorted(truth) if k in pos_log]
     dev = max(d for _k, d in devs)
     first = next(((k, d) for k, d in devs if d > 1e-6), None)
     assert dev < 1e-3, (dev, first, len(truth), rmse_graph, rmse_offline)

@@ -1,0 +1,89 @@
+"""The CDR reader/writer against rclpy's own serializer: random values, any frame ids and sequence
+lengths, both directions; malformed payloads raise CdrError."""
+
+import numpy as np
+import pytest
+from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from quad_fntsmc.nodes import cdr
+
+FRAMES = [('odom', 'base_link'), ('', ''), ('map', 'uav1/base_link'), ('é', 'x' * 37)]
+
+
+@pytest.mark.parametrize('frame,child', FRAMES)
+def test_odometry_both_ways(frame, child):
+    rng = np.random.default_rng(len(frame) + 7 * len(child))
+    pose, twist = rng.normal(size=7), rng.normal(size=6)
+    pcov, tcov = rng.normal(size=36), rng.normal(size=36)
+    stamp = 1_234_567_891_011
+    msg = deserialize_message(cdr.encode_odometry(stamp, frame, child, pose, pcov, twist, tcov),
+                              Odometry)
+    p, o = msg.pose.pose.position, msg.pose.pose.orientation
+    assert (msg.header.frame_id, msg.child_frame_id) == (frame, child)
+    assert [p.x, p.y, p.z, o.x, o.y, o.z, o.w] == pose.tolist()
+    assert np.array_equal(msg.pose.covariance, pcov) and np.array_equal(msg.twist.covariance, tcov)
+    assert msg.twist.twist.angular.z == twist[5]
+    got = cdr.decode_odometry(serialize_message(msg))
+    assert got == (stamp, frame, child, tuple(pose), tuple(twist))
+
+
+@pytest.mark.parametrize('n_names,n_tf,n_vel,n_acc', [(2, 2, 2, 1), (1, 1, 0, 0), (0, 3, 3, 3)])
+def test_multidof_both_ways(n_names, n_tf, n_vel, n_acc):
+    rng = np.random.default_rng(n_names * 100 + n_tf)
+    names = [f'joint_{i}' * (i + 1) for i in range(n_names)]
+    tfs = [tuple(rng.normal(size=7)) for _ in range(n_tf)]
+    vels = [tuple(rng.normal(size=6)) for _ in range(n_vel)]
+    accs = [tuple(rng.normal(size=6)) for _ in range(n_acc)]
+    raw = cdr.encode_multidof(5_000_000_123, 'odom', names, tfs, vels, accs)
+    msg = deserialize_message(raw, MultiDOFJointTrajectory)
+    assert list(msg.joint_names) == names and len(msg.points) == 1
+    pt = msg.points[0]
+    assert [(t.translation.x, t.rotation.w) for t in pt.transforms] == [(t[0], t[6]) for t in tfs]
+    assert [v.angular.z for v in pt.velocities] == [v[5] for v in vels]
+    assert len(pt.accelerations) == n_acc
+    stamp, frame, got_names, (g_tf, g_vel, g_acc) = cdr.decode_multidof(serialize_message(msg))
+    assert (stamp, frame, got_names) == (5_000_000_123, 'odom', names)
+    assert (g_tf, g_vel, g_acc) == (tfs, vels, accs)
+
+
+def test_clock_and_empty_trajectory():
+    msg = deserialize_message(cdr.encode_clock(3_000_000_007), Clock)
+    assert (msg.clock.sec, msg.clock.nanosec) == (3, 7)
+    assert cdr.decode_clock(serialize_message(msg)) == 3_000_000_007
+    assert cdr.decode_multidof(serialize_message(MultiDOFJointTrajectory())) == (0, '', [], None)
+
+
+def test_big_endian_payload_is_read():
+    """XCDR1 big endian (encapsulation 00 00): same values."""
+    import struct
+    body = struct.pack('>iI', 2, 5) + struct.pack('>I', 1) + b'\x00' + b'\x00' * 3 + \
+        struct.pack('>I', 1) + b'\x00' + b'\x00' * 3 + struct.pack('>85d', *range(85))
+    stamp, frame, child, pose, twist = cdr.decode_odometry(b'\x00\x00\x00\x00' + body)
+    assert stamp == 2_000_000_005 and frame == child == ''
+    assert pose == tuple(float(i) for i in range(7)) and twist[0] == 43.0
+
+
+@pytest.mark.parametrize('payload', [
+    b'', b'\x00\x01', b'\x07\x01\x00\x00' + bytes(800),      # bad encapsulation
+    b'\x00\x01\x00\x00',                                      # no body
+    b'\x00\x01\x00\x00' + bytes(8) + b'\xff\xff\xff\x7f',     # string longer than the payload
+])
+def test_malformed_payloads_raise(payload):
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_odometry(payload)
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_multidof(payload)
+
+
+def test_truncated_messages_raise():
+    odom = serialize_message(Odometry())
+    for cut in (1, 8, 300, len(odom) - 4):
+        with pytest.raises(cdr.CdrError):
+            cdr.decode_odometry(odom[:-cut])
+    traj = cdr.encode_multidof(0, 'odom', ['a'], [(0.0,) * 7], [(0.0,) * 6], [])
+    for cut in (1, 4, 30):
+        with pytest.raises(cdr.CdrError):
+            cdr.decode_multidof(traj[:-cut])

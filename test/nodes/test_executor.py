@@ -1,0 +1,125 @@
+"""LeanExecutor: the callbacks a node uses all run (subscriptions raw and decoded, timers,
+parameter services, coroutines, entities created while spinning), in order, and it stops."""
+
+import threading
+import time
+
+import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.srv import SetParameters
+from std_msgs.msg import Float64
+
+from quad_fntsmc.nodes.executor import LeanExecutor
+
+
+class Spinner:
+    """A LeanExecutor spinning ``node`` in a background thread."""
+
+    def __init__(self, node):
+        self.executor = LeanExecutor()
+        self.executor.add_node(node)
+        self.stop = False
+        self.errors = []
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        try:
+            while not self.stop:
+                self.executor.spin_once(timeout_sec=0.05)
+        except Exception as exc:   # noqa: BLE001 - reported by the test
+            self.errors.append(exc)
+
+    def close(self):
+        self.stop = True
+        self.thread.join(5.0)
+        assert not self.thread.is_alive()
+        self.executor.shutdown()
+        assert not self.errors, self.errors
+
+
+def _wait(predicate, timeout=10.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return predicate()
+
+
+@pytest.fixture
+def pair(rclpy_context):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    tag = f'{int(time.monotonic() * 1e6) % 10 ** 8}'
+    lean = rclpy.create_node(f'lean_{tag}')
+    other = rclpy.create_node(f'other_{tag}')
+    ex = SingleThreadedExecutor()
+    ex.add_node(other)
+    stop = [False]
+    thread = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05)
+                                              for _ in iter(lambda: stop[0], True)], daemon=True)
+    thread.start()
+    spinner = Spinner(lean)
+    yield lean, other, tag
+    spinner.close()
+    stop[0] = True
+    thread.join(5.0)
+    lean.destroy_node()
+    other.destroy_node()
+
+
+def test_subscriptions_timers_and_late_entities(pair):
+    lean, other, tag = pair
+    got, raw, async_got = [], [], []
+    pub = other.create_publisher(Float64, f'in_{tag}', 10)
+    lean.create_subscription(Float64, f'in_{tag}', lambda m: got.append(m.data), 10)
+    lean.create_subscription(Float64, f'in_{tag}', raw.append, 10, raw=True)
+
+    async def on_async(msg):
+        async_got.append(msg.data)
+    lean.create_subscription(Float64, f'in_{tag}', on_async, 10)
+    ticks = []
+    lean.create_timer(0.01, lambda: ticks.append(time.monotonic()))
+    assert _wait(lambda: pub.get_subscription_count() == 3)
+    for i in range(50):
+        pub.publish(Float64(data=float(i)))
+        time.sleep(0.002)
+    assert _wait(lambda: len(got) == 50 and len(raw) == 50 and len(async_got) == 50)
+    assert got == async_got == [float(i) for i in range(50)]
+    assert all(isinstance(b, bytes) and len(b) == 12 for b in raw)    # 4 header + 8 double
+    assert _wait(lambda: len(ticks) >= 20)
+    gaps = [b - a for a, b in zip(ticks, ticks[1:])]
+    assert 0.005 < sorted(gaps)[len(gaps) // 2] < 0.02                 # ~10 ms timer
+    # a subscription created while spinning is picked up
+    late = []
+    lean.create_subscription(Float64, f'late_{tag}', lambda m: late.append(m.data), 10)
+    pub2 = other.create_publisher(Float64, f'late_{tag}', 10)
+    assert _wait(lambda: pub2.get_subscription_count() == 1)
+    pub2.publish(Float64(data=7.0))
+    assert _wait(lambda: late == [7.0])
+
+
+def test_parameter_service_refuses_and_applies(pair):
+    lean, other, _tag = pair
+    lean.declare_parameter('gain', 1.0)
+    lean.add_on_set_parameters_callback(
+        lambda ps: SetParametersResult(successful=all(p.value > 0 for p in ps),
+                                       reason='gain must be > 0'))
+    client = other.create_client(SetParameters, f'/{lean.get_name()}/set_parameters')
+    assert client.wait_for_service(timeout_sec=10.0)
+
+    def set_gain(value):
+        req = SetParameters.Request(parameters=[ParameterMsg(
+            name='gain', value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                              double_value=value))])
+        future = client.call_async(req)
+        assert _wait(future.done)
+        return future.result().results[0]
+
+    bad = set_gain(-2.0)
+    assert not bad.successful and bad.reason == 'gain must be > 0'
+    assert lean.get_parameter('gain').value == 1.0
+    assert set_gain(3.5).successful
+    assert lean.get_parameter('gain').value == 3.5
