@@ -56,6 +56,7 @@
 /**/attitude_controller:
   ros__parameters:
     gains_for: fntsmc_rbfnn
+    trigger: odom              # real time: loop on each odometry (at most rate_hz; the timer covers lost odometry) | timer
     adapt: true
     odom_timeout_s: 0.5        # [s] -> BLIND_DESCENT
     setpoint_timeout_s: 0.5    # [s] -> LEVEL_DESCENT

@@ -15,6 +15,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from quad_fntsmc.core.controllers import CONTROLLER_NAMES, make_attitude_controller
 from quad_fntsmc.core.vehicle import VehicleParams
+from quad_fntsmc.errors import ConfigError
 from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D, qos
 from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, declare_common, run, wall_timer
 from quad_fntsmc.nodes.failsafe import (AttitudeMode as M, ModeLog, RateMeter, StampClock,
@@ -48,6 +49,15 @@ class AttitudeControllerNode(Node):
         self.rate_hz = declare(self, 'rate_hz', scenario.control_rate_hz if scenario else 500.0,
                                'attitude loop rate [Hz] in real-time mode (lockstep: every '
                                'step)', 1.0, 5000.0, read_only=True)
+        self.trigger = declare(self, 'trigger', 'odom', "real time: run the loop on each "
+                               "odometry message ('odom', at most rate_hz; the rate_hz timer "
+                               "takes over when odometry stops, for the failsafes) or on the "
+                               "rate_hz timer ('timer'); lockstep: every step", read_only=True)
+        if self.trigger not in ('odom', 'timer'):
+            msg = f"trigger: {self.trigger!r} is not one of ['odom', 'timer']"
+            raise ConfigError(msg)
+        self.period_ns = int(round(1e9 / self.rate_hz))
+        self.last_run_ns = self.last_stamp_ns = None
         vehicle = declare_vehicle(self, scenario.controller_vehicle if scenario
                                   else VehicleParams())
         self.cfg = Settings(self, RUNTIME)
@@ -101,6 +111,15 @@ class AttitudeControllerNode(Node):
         self.odom_wd.feed(self.clock.now())
         if self.lockstep:
             self._lockstep(self.odoms, stamp, state)
+        elif self.trigger == 'odom':
+            # as PX4's rate loop runs on each gyro sample: the wrench answers this odometry
+            # (stamped with it) instead of waiting up to a period for the timer
+            # (rate-limited on the odometry stamps, which keep the plant's spacing when the
+            # delivery bunches up)
+            if self.last_stamp_ns is None or stamp - self.last_stamp_ns >= 0.75 * self.period_ns:
+                now = self.get_clock().now().nanoseconds
+                self.last_run_ns, self.last_stamp_ns = now, stamp
+                self._step(now * 1e-9, stamp, state, self.sp)
 
     def _on_sp(self, buf):
         stamp, sp = self._decode(C.setpoint_from_cdr, buf)
@@ -124,6 +143,10 @@ class AttitudeControllerNode(Node):
 
     def _on_timer(self):
         ns = self.get_clock().now().nanoseconds
+        if self.trigger == 'odom' and self.last_run_ns is not None and \
+                ns - self.last_run_ns < 1.5 * self.period_ns:
+            return      # odometry drives the loop; the timer only runs it when odometry stops
+        self.last_run_ns = ns
         self._step(ns * 1e-9, ns, self.state, self.sp)
 
     # ----- loop ------------------------------------------------------------------------------

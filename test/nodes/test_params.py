@@ -54,6 +54,9 @@ def test_every_controller_builds_from_its_defaults():
     ('position_controller_node', '/**/position_controller', 'limits.tilt_max: 3.0',
      'limits.tilt_max'),
     ('plant_node', '/**/plant', 'control_rate_hz: -5.0', 'control_rate_hz'),
+    ('attitude_controller_node', '/**/attitude_controller', 'trigger: sometimes', 'trigger'),
+    ('trajectory_node', '/**/trajectory', 'lockstep_lookahead_steps: -1',
+     'lockstep_lookahead_steps'),
 ])
 def test_bad_yaml_fails_node_with_parameter_name(launch, tmp_path, module, section, entry, name):
     """An out-of-range value in a params file: exit code != 0 and the name on stderr."""
