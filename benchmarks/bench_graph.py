@@ -95,13 +95,20 @@ class Probe:
         rclpy.try_shutdown(context=self.context)
 
 
-def _start_graph(cfg):
+def _start_graph(cfg, position_rate_hz=None):
     launcher.warm_numba_cache(cfg)
     scratch = tempfile.mkdtemp(prefix='bench_graph_')
     overrides = launcher.write_overrides(cfg, scratch)
     children = [launcher.Child(name, launcher.node_command(cfg, name, module,
                                                            overrides_file=overrides))
                 for name, module in launcher.NODES]
+    if position_rate_hz:
+        extra = Path(scratch) / 'position_rate.yaml'
+        extra.write_text('/**/position_controller:\n  ros__parameters:\n'
+                         f'    rate_hz: {float(position_rate_hz)}\n')
+        for child in children:
+            if child.name == 'position_controller':
+                child.argv = [*child.argv, '--params-file', str(extra)]
     group = launcher.ProcessGroup(children, env=launcher.child_env(), echo=False)
     group.start()
     return group
@@ -201,7 +208,7 @@ def bench_lockstep_clock_only(args):
     """Lockstep graph with a /clock-only probe: sim time per wall time."""
     cfg = _config(args, lockstep=True, scenario=args.scenario)
     probe = Probe({'/clock': 'rosgraph_msgs/msg/Clock'})
-    group = _start_graph(cfg)
+    group = _start_graph(cfg, position_rate_hz=args.position_rate_hz)
     try:
         _wait_running(probe, '/clock', group)
         probe.clear()
@@ -252,6 +259,9 @@ def main(argv=None):
                    help='wall time of the /clock-only lockstep run')
     p.add_argument('--lockstep-sim-seconds', type=float, default=30.0,
                    help='sim time of the full launch run')
+    p.add_argument('--position-rate-hz', type=float, default=None,
+                   help='lockstep /clock-probe run: position loop rate (default: the scenario\'s; '
+                        'the nodes\' real-time default is 100 Hz)')
     p.add_argument('--skip', action='append', default=[], choices=['rt', 'clock', 'launch'])
     p.add_argument('--json', action='store_true')
     args = p.parse_args(argv)

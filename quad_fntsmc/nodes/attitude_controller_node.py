@@ -1,9 +1,10 @@
 """attitude_controller node: attitude setpoint + odometry in, thrust + torque (WrenchStamped) out.
 
-Thin wrapper of ``core.controllers.make_attitude_controller`` (docs/interfaces.md). Real time: a
-timer at ``rate_hz`` on the latest inputs. Lockstep: runs on ``attitude_setpoint`` stamped t_k
-together with ``odom`` t_k and publishes ``wrench_cmd`` stamped t_k. Failsafes: LEVEL_DESCENT
-(setpoint stale), BLIND_DESCENT (odometry stale or invalid).
+Thin wrapper of ``core.controllers.make_attitude_controller`` (docs/interfaces.md). Real time: on
+each ``odom`` (``trigger: odom``, at most ``rate_hz``) or a ``rate_hz`` timer, on the latest
+inputs. Lockstep: runs on ``odom`` t_k with the setpoint that stands at t_k (stamped t_k, or an
+earlier one whose ``time_from_start`` reaches past t_k) and publishes ``wrench_cmd`` stamped t_k.
+Failsafes: LEVEL_DESCENT (setpoint stale), BLIND_DESCENT (odometry stale or invalid).
 """
 
 import numpy as np
@@ -122,13 +123,13 @@ class AttitudeControllerNode(Node):
                 self._step(now * 1e-9, stamp, state, self.sp)
 
     def _on_sp(self, buf):
-        stamp, sp = self._decode(C.setpoint_from_cdr, buf)
-        if sp is None:
+        stamp, held = self._decode(C.setpoint_from_cdr, buf)
+        if held is None:
             return
-        self.sp = sp
+        self.sp = held[0]
         self.sp_wd.feed(self.clock.now())
         if self.lockstep:
-            self._lockstep(self.sps, stamp, sp)
+            self._lockstep(self.sps, stamp, held)
 
     def _lockstep(self, store, ns, value):
         if ns in self.done:
@@ -138,8 +139,24 @@ class AttitudeControllerNode(Node):
         for d in (self.odoms, self.sps):
             while len(d) > CACHE:
                 d.pop(min(d))
-        if ns in self.odoms and ns in self.sps:
-            self._step(ns * 1e-9, ns, self.odoms[ns], self.sps[ns])
+        for t in sorted(k for k in self.odoms if k not in self.done):
+            sp = self._setpoint_for(t)
+            if sp is None:
+                return      # steps run in order: wait for the position loop's setpoint
+            self._step(t * 1e-9, t, self.odoms[t], sp)
+
+    def _setpoint_for(self, t):
+        """The setpoint that stands at step ``t``: stamped ``t``, or the latest earlier one
+        whose hold (``time_from_start``) reaches past ``t``; None if the position loop is due."""
+        if t in self.sps:
+            return self.sps[t][0]
+        before = [k for k in self.sps if k < t]
+        if before:
+            k = max(before)
+            sp, hold_ns = self.sps[k]
+            if t < k + hold_ns:
+                return sp
+        return None
 
     def _on_timer(self):
         ns = self.get_clock().now().nanoseconds

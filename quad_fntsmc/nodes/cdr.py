@@ -135,6 +135,11 @@ class _Writer:
         return bytes(self.out)
 
 
+def decode_header_stamp(buf):
+    """The ``header.stamp`` [ns] of any message that starts with a std_msgs/Header."""
+    return _Reader(buf).stamp_ns()
+
+
 # ----- builtin_interfaces / rosgraph_msgs ------------------------------------------------------
 def encode_clock(stamp_ns):
     """rosgraph_msgs/Clock."""
@@ -229,7 +234,8 @@ def encode_multidof(stamp_ns, frame_id, joint_names, transforms, velocities, acc
 def decode_multidof(buf):
     """MultiDOFJointTrajectory -> (stamp ns, frame_id, joint names, first point or None).
 
-    The point is (transforms, velocities, accelerations): lists of 7- / 6- / 6-tuples.
+    The point is (transforms, velocities, accelerations, time_from_start ns): lists of 7- / 6- /
+    6-tuples and an int.
     """
     r = _Reader(buf)
     stamp, frame = r.header()
@@ -240,6 +246,5 @@ def decode_multidof(buf):
         transforms = [r.doubles(7) for _ in range(r.count(56))]
         velocities = [r.doubles(6) for _ in range(r.count(48))]
         accelerations = [r.doubles(6) for _ in range(r.count(48))]
-        r.stamp_ns()                # time_from_start (truncation check)
-        point = (transforms, velocities, accelerations)
+        point = (transforms, velocities, accelerations, r.stamp_ns())
     return stamp, frame, names, point

@@ -138,7 +138,7 @@ def reference_from_cdr(buf):
     stamp, _frame, names, point = cdr.decode_multidof(buf)
     if point is None or not point[0]:
         return stamp, None
-    transforms, vels, accs = point
+    transforms, vels, accs, _time_from_start = point
     tf = transforms[0]
     vel = vels[0] if vels else (0.0,) * 6
     acc = accs[0] if accs else (0.0,) * 6
@@ -158,23 +158,26 @@ def reference_from_cdr(buf):
 
 
 # ----- attitude setpoint -------------------------------------------------------------------
-def setpoint_cdr(sp, stamp_ns):
+def setpoint_cdr(sp, stamp_ns, hold_ns=0):
     """MultiDOFJointTrajectory of an AttitudeSetpoint: rotation = q_d, translation = (0, 0, T),
-    velocities[0].angular = body rate, accelerations[0].angular = body acceleration."""
+    velocities[0].angular = body rate, accelerations[0].angular = body acceleration,
+    time_from_start = ``hold_ns``, how long after its stamp the setpoint stands (lockstep: until
+    the position loop's next period; 0 = one step)."""
     q, r, a = sp.quaternion, sp.body_rate, sp.body_accel
     return cdr.encode_multidof(
         stamp_ns, WORLD_FRAME, (BODY_FRAME,),
         ((0.0, 0.0, float(sp.thrust), float(q[0]), float(q[1]), float(q[2]), float(q[3])),),
         ((0.0, 0.0, 0.0, float(r[0]), float(r[1]), float(r[2])),),
-        ((0.0, 0.0, 0.0, float(a[0]), float(a[1]), float(a[2])),))
+        ((0.0, 0.0, 0.0, float(a[0]), float(a[1]), float(a[2])),), time_from_start_ns=hold_ns)
 
 
 def setpoint_from_cdr(buf):
-    """(stamp ns, core AttitudeSetpoint); None if malformed, non-finite or negative thrust."""
+    """(stamp ns, (core AttitudeSetpoint, hold ns)); value None if malformed, non-finite or
+    negative thrust."""
     stamp, _frame, _names, point = cdr.decode_multidof(buf)
     if point is None or not point[0]:
         return stamp, None
-    transforms, vels, accs = point
+    transforms, vels, accs, hold_ns = point
     tf = transforms[0]
     rate = vels[0][3:] if vels else (0.0,) * 3
     accel = accs[0][3:] if accs else (0.0,) * 3
@@ -185,7 +188,8 @@ def setpoint_from_cdr(buf):
     norm = math.sqrt(float(q @ q))
     if norm < 1e-9:
         return stamp, None
-    return stamp, AttitudeSetpoint(thrust, q / norm, np.array(rate), np.array(accel), True)
+    return stamp, (AttitudeSetpoint(thrust, q / norm, np.array(rate), np.array(accel), True),
+                   max(int(hold_ns), 0))
 
 
 # ----- wrench ----------------------------------------------------------------------------------

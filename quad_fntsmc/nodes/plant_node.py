@@ -157,17 +157,18 @@ class PlantNode(Node):
             self.get_logger().error('plant state is not finite: stopping', throttle_duration_sec=2.0)
             self.state = 'FINISHED'
             return
-        self.step_msgs = (cdr.encode_clock(ns), C.odometry_cdr(truth, ns),
-                          C.odometry_cdr(meas, ns, *self.covariances))
+        self.step_msgs = (ns, C.odometry_cdr(meas, ns, *self.covariances))
         self._send()
 
     def _send(self):
-        clock, truth, odom = self.step_msgs
-        self.odom_pub.publish(odom)         # the controllers' input first: it starts the step
+        # the controllers' input first: it starts the next step; the rest is built after it
+        # (ground truth only for a subscriber; a re-send is always of the current, unchanged step)
+        ns, odom = self.step_msgs
+        self.odom_pub.publish(odom)
         if self.clock_pub is not None:
-            self.clock_pub.publish(clock)
+            self.clock_pub.publish(cdr.encode_clock(ns))
         if self.truth_pub.get_subscription_count():
-            self.truth_pub.publish(truth)
+            self.truth_pub.publish(C.odometry_cdr(self.backend.truth(), ns))
 
     def _check_resend(self):
         if self.k == 0 and self.wrench_ns == 0 and self.state == 'WAITING' and \

@@ -2,8 +2,9 @@
 
 Thin wrapper of ``core.controllers.make_position_controller`` (docs/interfaces.md). Real time: a
 timer at ``rate_hz`` runs the loop on the latest inputs. Lockstep: the loop runs when ``odom`` and
-``reference`` with the same stamp t_k are both in; every step gets a setpoint stamped t_k (the last
-one re-stamped when the period is not due). Failsafes: HOLD, BLIND_HOLD -> BLIND_LAND.
+``reference`` with the same stamp t_k are both in and its period is due; the setpoint stamped t_k
+carries in ``time_from_start`` how long it stands (until the next due step), so the attitude loop
+goes on without waiting for this node in between. Failsafes: HOLD, BLIND_HOLD -> BLIND_LAND.
 """
 
 
@@ -25,6 +26,8 @@ from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare
 
 CACHE = 20
 """Lockstep: how many stamps of each input / output are remembered (re-sends, reordering)."""
+DUE_TOLERANCE_NS = 1000
+"""Lockstep: a step within this of the next due time is due (float periods)."""
 
 RUNTIME = [
     ('adapt', True, 'online estimation (RBFNN adaptation) enabled', None, None),
@@ -99,7 +102,24 @@ class PositionControllerNode(Node):
             self.clock.observe(stamp)
         return stamp, value
 
+    def _skip(self, buf, watchdog):
+        """Lockstep: True for an input of a step the loop will not run (before the next due
+        time, not a re-sent one); only its stamp is read (it still feeds the watchdog)."""
+        if not self.lockstep or self.next_due_ns is None:
+            return False
+        try:
+            stamp = cdr.decode_header_stamp(buf)
+        except cdr.CdrError:
+            return False            # the full decode counts it
+        if stamp >= self.next_due_ns - DUE_TOLERANCE_NS or stamp in self.done:
+            return False
+        self.clock.observe(stamp)
+        watchdog.feed(self.clock.now())
+        return True
+
     def _on_odom(self, buf):
+        if self._skip(buf, self.odom_wd):
+            return
         stamp, state = self._decode(C.state_from_odometry_cdr, buf)
         if state is None:
             return
@@ -110,6 +130,8 @@ class PositionControllerNode(Node):
             self._lockstep(self.odoms, stamp, state)
 
     def _on_ref(self, buf):
+        if self._skip(buf, self.ref_wd):
+            return
         stamp, ref = self._decode(C.reference_from_cdr, buf)
         if ref is None:
             return
@@ -127,11 +149,12 @@ class PositionControllerNode(Node):
             while len(d) > CACHE:
                 d.pop(min(d))
         if ns in self.odoms and ns in self.refs:
-            due = self.next_due_ns is None or ns >= self.next_due_ns - 1000
-            if due:
-                self.next_due_ns = (ns if self.next_due_ns is None else self.next_due_ns) + \
-                    self.period_ns
-            self._step(ns * 1e-9, ns, self.odoms[ns], self.refs[ns], compute=due)
+            if self.next_due_ns is not None and ns < self.next_due_ns - DUE_TOLERANCE_NS:
+                return  # not due: the last setpoint stands until next_due_ns (time_from_start)
+            self.next_due_ns = (ns if self.next_due_ns is None else self.next_due_ns) + \
+                self.period_ns
+            self._step(ns * 1e-9, ns, self.odoms[ns], self.refs[ns],
+                       hold_ns=self.next_due_ns - DUE_TOLERANCE_NS - ns)
 
     def _on_timer(self):
         ns = self.get_clock().now().nanoseconds
@@ -159,14 +182,12 @@ class PositionControllerNode(Node):
             self.mode.set(M.NOMINAL, now)
         return self.mode.mode
 
-    def _step(self, t, stamp_ns, state, ref, compute=True):
+    def _step(self, t, stamp_ns, state, ref, hold_ns=None):
         if self.state is None:
             return      # nothing to hold or land from before the first odometry
         mode = self._update_mode()
         info = None
-        if not compute and self.sp is not None:
-            sp = self.sp
-        elif mode in (M.NOMINAL, M.HOLD):
+        if mode in (M.NOMINAL, M.HOLD):
             ref = ref if mode == M.NOMINAL else self.hold_ref
             sp, info = self.ctrl.update(t, state, ref, adapt=bool(self.cfg.adapt))
             self.rate.tick(t)
@@ -177,7 +198,7 @@ class PositionControllerNode(Node):
             self.invalid += 1
             sp, info = level_setpoint(self.yaw, self.hover), None
         self.sp = sp
-        msg = C.setpoint_cdr(sp, stamp_ns)
+        msg = C.setpoint_cdr(sp, stamp_ns, self.period_ns if hold_ns is None else hold_ns)
         self.pub.publish(msg)
         if self.lockstep:
             self.done[stamp_ns] = msg

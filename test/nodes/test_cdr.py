@@ -37,16 +37,18 @@ def test_multidof_both_ways(n_names, n_tf, n_vel, n_acc):
     tfs = [tuple(rng.normal(size=7)) for _ in range(n_tf)]
     vels = [tuple(rng.normal(size=6)) for _ in range(n_vel)]
     accs = [tuple(rng.normal(size=6)) for _ in range(n_acc)]
-    raw = cdr.encode_multidof(5_000_000_123, 'odom', names, tfs, vels, accs)
+    raw = cdr.encode_multidof(5_000_000_123, 'odom', names, tfs, vels, accs,
+                              time_from_start_ns=2_000_000_001)
     msg = deserialize_message(raw, MultiDOFJointTrajectory)
     assert list(msg.joint_names) == names and len(msg.points) == 1
     pt = msg.points[0]
     assert [(t.translation.x, t.rotation.w) for t in pt.transforms] == [(t[0], t[6]) for t in tfs]
     assert [v.angular.z for v in pt.velocities] == [v[5] for v in vels]
     assert len(pt.accelerations) == n_acc
-    stamp, frame, got_names, (g_tf, g_vel, g_acc) = cdr.decode_multidof(serialize_message(msg))
+    assert (pt.time_from_start.sec, pt.time_from_start.nanosec) == (2, 1)
+    stamp, frame, got_names, point = cdr.decode_multidof(serialize_message(msg))
     assert (stamp, frame, got_names) == (5_000_000_123, 'odom', names)
-    assert (g_tf, g_vel, g_acc) == (tfs, vels, accs)
+    assert point == (tfs, vels, accs, 2_000_000_001)
 
 
 def test_clock_and_empty_trajectory():

@@ -83,10 +83,12 @@ def test_reference_without_jerk_joint_and_missing_points():
 def test_setpoint_round_trip_and_thrust_field():
     sp = AttitudeSetpoint(15.0, [0.0, 0.1, 0.0, math.sqrt(1 - 0.01)], [0.1, 0.2, 0.3],
                           [1.0, 2.0, 3.0], True)
-    msg = deserialize_message(C.setpoint_cdr(sp, 0), MultiDOFJointTrajectory)
+    msg = deserialize_message(C.setpoint_cdr(sp, 0, hold_ns=8_000_000), MultiDOFJointTrajectory)
     assert msg.points[0].transforms[0].translation.z == 15.0
     assert msg.points[0].accelerations[0].angular.z == 3.0
-    _stamp, back = C.setpoint_from_cdr(serialize_message(msg))
+    assert msg.points[0].time_from_start.nanosec == 8_000_000     # how long it stands
+    _stamp, (back, hold_ns) = C.setpoint_from_cdr(serialize_message(msg))
+    assert hold_ns == 8_000_000
     assert back.thrust == 15.0 and np.allclose(back.quaternion, sp.quaternion)
     assert np.allclose(back.body_rate, sp.body_rate) and np.allclose(back.body_accel, sp.body_accel)
 

@@ -1,6 +1,7 @@
 """Lockstep: the four node processes reproduce the offline simulator (core.sim.run)."""
 
 import numpy as np
+import pytest
 from nav_msgs.msg import Odometry
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -10,14 +11,13 @@ from quad_fntsmc.core import sim
 from quad_fntsmc.core.scenarios import get_scenario
 from quad_fntsmc.nodes.conversions import reference_from_cdr, state_from_odometry_cdr
 
-DURATION_S = 12.0   # helix_disturbed: disturbances from t = 10 s, figures from t = 5 s
 NODES = ('trajectory_node', 'position_controller_node', 'attitude_controller_node')
 
 LOCKSTEP = """
 /**:
   ros__parameters:
     lockstep: true
-    scenario: helix_disturbed
+    scenario: {scenario}
     use_sim_time: true
 /**/plant:
   ros__parameters:
@@ -25,15 +25,28 @@ LOCKSTEP = """
     duration_s: {duration}
     exit_on_finish: true
     lockstep_wait_subscribers: 1    # the probe below must see every step
+/**/position_controller:
+  ros__parameters:
+    rate_hz: {position_rate_hz}
 """
 
 
-def test_lockstep_graph_matches_offline_simulator(launch, probe, tmp_path):
-    """rmse_position_m through the graph is within 10 % of the offline run (same duration)."""
-    ns = '/ls1'
+@pytest.mark.parametrize('scenario,duration_s,position_rate_hz', [
+    ('helix_disturbed', 12.0, None),  # disturbances from t = 10 s, figures from t = 5 s
+    ('helix', 8.0, 100.0),            # the position loop every 5th step: the setpoint stands
+])
+def test_lockstep_graph_matches_offline_simulator(launch, probe, tmp_path, scenario, duration_s,
+                                                  position_rate_hz):
+    """rmse_position_m through the graph is within 10 % of the offline run (same duration), and
+    the flight is the offline one sample by sample."""
+    ns = f'/ls_{scenario}'
+    sc = get_scenario(scenario).with_(duration=duration_s)
+    if position_rate_hz:
+        sc = sc.with_(position_rate_hz=position_rate_hz)
     probe.record(Odometry, f'{ns}/ground_truth/odom', raw=True)
     probe.record(MultiDOFJointTrajectory, f'{ns}/reference', raw=True)
-    params = write_params(tmp_path, LOCKSTEP.format(duration=DURATION_S))
+    params = write_params(tmp_path, LOCKSTEP.format(duration=duration_s, scenario=scenario,
+                                                    position_rate_hz=sc.position_rate_hz))
     from conftest import CONFIG
     for module in NODES:
         launch(module, ns, (CONFIG, params))
@@ -41,7 +54,8 @@ def test_lockstep_graph_matches_offline_simulator(launch, probe, tmp_path):
     assert probe.wait_for(lambda: probe.matched(f'{ns}/reference'), 60.0)
     plant = launch('plant_node', ns, (CONFIG, params))
     assert plant.wait(180.0) == 0, plant.output()[-3000:]
-    assert probe.wait_for(lambda: len(probe.get(f'{ns}/reference')) >= 5500, 10.0), \
+    n_steps = int(round(duration_s * sc.control_rate_hz))
+    assert probe.wait_for(lambda: len(probe.get(f'{ns}/reference')) >= 0.95 * n_steps, 10.0), \
         (len(probe.get(f'{ns}/reference')), len(probe.get(f'{ns}/ground_truth/odom')))
 
     truth = {stamp: state.position for stamp, state in
@@ -51,10 +65,9 @@ def test_lockstep_graph_matches_offline_simulator(launch, probe, tmp_path):
     err = [np.linalg.norm(truth[k] - refs[k].position) for k in keys]
     rmse_graph = float(np.sqrt(np.mean(np.square(err))))
 
-    sc = get_scenario('helix_disturbed').with_(duration=DURATION_S)
     offline = sim.run(sc, 'fntsmc_rbfnn')
     rmse_offline = offline.metrics['rmse_position_m']
-    n_expected = int(round((DURATION_S - 5.0) * sc.control_rate_hz))
+    n_expected = int(round((duration_s - 5.0) * sc.control_rate_hz))
     assert len(keys) >= 0.98 * n_expected, (len(keys), n_expected)
     assert abs(rmse_graph - rmse_offline) <= 0.1 * rmse_offline, (rmse_graph, rmse_offline)
     # same flight, sample by sample (the graph runs the same kernels on the same inputs)
