@@ -303,9 +303,10 @@ def _fmt(value):
 def node_parameters(cfg, node, monitored=False):
     """The ``-p`` overrides each node gets (docs/interfaces.md, Parameters); ``monitored``: the
     launcher's monitor subscribes ``ground_truth/odom`` and must see the first lockstep step."""
-    # lockstep: the controllers take time from their inputs' stamps (StampClock), so only the
-    # trajectory needs /clock; sim time in the controllers would only cost a wake-up per step
-    p = {'lockstep': cfg.lockstep, 'use_sim_time': cfg.lockstep and node == 'trajectory'}
+    # lockstep: the controllers take time from their inputs' stamps (StampClock) and the
+    # trajectory from the /clock ticks it subscribes itself; rclpy's sim-time clock in any of
+    # them would only cost one more wake-up per step (their logs carry wall time)
+    p = {'lockstep': cfg.lockstep, 'use_sim_time': False}
     if cfg.scenario:
         p['scenario'] = cfg.scenario
     if node == 'trajectory' and cfg.trajectory_kind:

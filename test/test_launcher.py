@@ -99,7 +99,7 @@ def test_node_command_lockstep():
     assert params['scenario'] == 'hover'
     assert float(params['duration_s']) > 6.0
     traj = dict(a.split(':=') for a in launcher.node_command(_cfg(), 'trajectory', 'm')[9::2])
-    assert traj['use_sim_time'] == 'true' and traj['kind'] == 'hover'
+    assert traj['use_sim_time'] == 'false' and traj['kind'] == 'hover'     # /clock ticks
     pos = dict(a.split(':=') for a in launcher.node_command(_cfg(), 'position_controller',
                                                             'm')[9::2])
     # lockstep controllers take time from their inputs' stamps: no /clock subscription

@@ -267,7 +267,9 @@ class TrajectoryNode(Node):
         self.pub.publish(C.reference_cdr(Reference.from_array(r), t_ns))
 
     def _publish_diagnostics(self):
-        t = self.get_clock().now().nanoseconds * 1e-9
+        # lockstep: time is the plant's /clock ticks, whether or not use_sim_time is set
+        t = (self.tick_ns if self.lockstep and self.tick_ns is not None else
+             self.get_clock().now().nanoseconds) * 1e-9
         values = {'kind': self.get_parameter('kind').value, 'loop_rate_hz': self.rate.read(t),
                   'updates': self.rate.total, 'dropped_nonfinite': self.dropped,
                   'trajectory_time_s': (t - self.t0) if self.t0 is not None else math.nan,
