@@ -58,8 +58,8 @@ class _Switch:
 class TrajectoryNode(Node):
     """Reference publisher; trajectory from parameters, goal poses and paths."""
 
-    def __init__(self):
-        super().__init__('trajectory')
+    def __init__(self, **node_kwargs):
+        super().__init__('trajectory', **node_kwargs)
         self.lockstep, scenario = declare_common(self)
         self.rate_hz = declare(self, 'rate_hz', 100.0, 'reference publish rate in real-time mode '
                                '[Hz] (lockstep: one sample per /clock tick)', 1.0, 2000.0,
@@ -82,6 +82,7 @@ class TrajectoryNode(Node):
         self.t0 = None
         self.t_last_ns = None
         self.tick_ns = None          # lockstep: the last /clock stamp [ns]
+        self.grid_ns = None          # lockstep: the step period seen on /clock [ns]
         self.current = None
         self.dropped = 0
         self.rate = RateMeter()
@@ -236,17 +237,24 @@ class TrajectoryNode(Node):
         except cdr.CdrError:
             self.dropped += 1
             return
-        # the step grid is the spacing of the plant's ticks (k * dt_ns, exact integers): publish
-        # every grid stamp not out yet, up to lookahead steps past this tick, so that the
-        # reference of a step is waiting at the position controller before its odometry
+        # the step grid is the spacing of the plant's ticks (k * dt_ns, exact integers; the
+        # smallest one seen, so a tick lost on the way does not widen it): publish every grid
+        # stamp not out yet, up to lookahead steps past this tick, so that the reference of a
+        # step is waiting at the position controller before its odometry
         prev, self.tick_ns = self.tick_ns, t_ns
-        dt = 0 if prev is None else t_ns - prev
-        if self.t_last_ns is None or not 0 < dt <= 10 ** 9 or t_ns > self.t_last_ns + dt:
-            # first tick, a repeated tick (the plant re-sends a step), a jump or a gap: publish
-            # this tick's reference (again), the grid restarts at the next tick
-            self._publish(t_ns)
+        if prev is not None and 0 < t_ns - prev <= 10 ** 9:
+            self.grid_ns = t_ns - prev if self.grid_ns is None else min(self.grid_ns, t_ns - prev)
+        if self.t_last_ns is None or self.grid_ns is None or t_ns > self.t_last_ns + self.grid_ns:
+            self._publish(t_ns)       # the first ticks, or a jump: restart the grid here
             return
-        for stamp in range(self.t_last_ns + dt, t_ns + self.lookahead * dt + 1, dt):
+        if prev is not None and t_ns <= prev:
+            # a repeated tick (the plant re-sends a step nobody answered): that step's
+            # reference once more, in case it was the one lost
+            self.pub.publish(C.reference_cdr(Reference.from_array(self.source.sample(t_ns * 1e-9)),
+                                             t_ns))
+            return
+        for stamp in range(self.t_last_ns + self.grid_ns, t_ns + self.lookahead * self.grid_ns + 1,
+                           self.grid_ns):
             self._publish(stamp)
 
     def _on_timer(self):
