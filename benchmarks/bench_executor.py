@@ -11,7 +11,8 @@ variant: round trip p50/p99 and the CPU time the echo process spends per message
   :mod:`quad_fntsmc.nodes.cdr` (what the nodes do).
 
 The echo node has what a controller node has: parameter services, rosout, four more
-publishers, three more (idle) subscriptions and a 2 Hz timer. Usage: ``python benchmarks/bench_executor.py [--n 3000]``.
+publishers, three more (idle) subscriptions and a 2 Hz timer.
+Usage: ``python benchmarks/bench_executor.py [--n 3000]``.
 """
 
 import argparse

@@ -17,8 +17,9 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from quad_fntsmc.core.controllers import CONTROLLER_NAMES, make_attitude_controller
 from quad_fntsmc.core.vehicle import VehicleParams
 from quad_fntsmc.errors import ConfigError
-from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D, qos
-from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, declare_common, run, wall_timer
+from quad_fntsmc.nodes import conversions as C, diagnostics as D, qos
+from quad_fntsmc.nodes.common import (DIAGNOSTICS_PERIOD_S, declare_common, decode_input,
+                                     run, wall_timer)
 from quad_fntsmc.nodes.failsafe import (AttitudeMode as M, ModeLog, RateMeter, StampClock,
                                         Watchdog, WatchdogClock, level_setpoint)
 from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare_vehicle,
@@ -92,20 +93,8 @@ class AttitudeControllerNode(Node):
         wall_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
     # ----- inputs ----------------------------------------------------------------------------
-    def _decode(self, parse, buf):
-        try:
-            stamp, value = parse(buf)
-        except cdr.CdrError:
-            self.malformed += 1
-            return None, None
-        if value is None:
-            self.dropped += 1
-        elif self.lockstep:
-            self.clock.observe(stamp)
-        return stamp, value
-
     def _on_odom(self, buf):
-        stamp, state = self._decode(C.state_from_odometry_cdr, buf)
+        stamp, state = decode_input(self, C.state_from_odometry_cdr, buf)
         if state is None:
             return
         self.state = state
@@ -117,13 +106,14 @@ class AttitudeControllerNode(Node):
             # (stamped with it) instead of waiting up to a period for the timer
             # (rate-limited on the odometry stamps, which keep the plant's spacing when the
             # delivery bunches up)
-            if self.last_stamp_ns is None or stamp - self.last_stamp_ns >= 0.75 * self.period_ns:
+            since = None if self.last_stamp_ns is None else stamp - self.last_stamp_ns
+            if since is None or since < 0 or since >= 0.75 * self.period_ns:  # < 0: source reset
                 now = self.get_clock().now().nanoseconds
                 self.last_run_ns, self.last_stamp_ns = now, stamp
                 self._step(now * 1e-9, stamp, state, self.sp)
 
     def _on_sp(self, buf):
-        stamp, held = self._decode(C.setpoint_from_cdr, buf)
+        stamp, held = decode_input(self, C.setpoint_from_cdr, buf)
         if held is None:
             return
         self.sp = held[0]

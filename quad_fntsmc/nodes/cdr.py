@@ -7,8 +7,8 @@ a Python message object for every sample and convert it back to C for every publ
 right after a wake-up; here: 5 and 7 us). In the lockstep graph this took the real-time factor
 from 0.68x to 0.91x (``benchmarks/bench_graph.py``). Whatever rclpy or any other DDS participant
 publishes is accepted (any frame ids, any sequence lengths, either byte order); what is written
-here reads back field for field through rclpy's ``deserialize_message`` (``test/nodes/test_cdr.py``;
-padding bytes are zero here, unspecified in Fast CDR's output).
+here reads back field for field through rclpy's ``deserialize_message``
+(``test/nodes/test_cdr.py``; padding bytes are zero here, unspecified in Fast CDR's output).
 
 Layout rules (OMG XCDR1, as ROS 2 uses it): a 4-byte encapsulation header (``00 01 00 00`` =
 little endian), then the fields in declaration order, each primitive aligned to its own size

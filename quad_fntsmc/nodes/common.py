@@ -9,6 +9,7 @@ from rclpy.executors import ExternalShutdownException
 
 from quad_fntsmc.core.scenarios import SCENARIO_NAMES, get_scenario
 from quad_fntsmc.errors import ConfigError
+from quad_fntsmc.nodes.cdr import CdrError
 from quad_fntsmc.nodes.params import declare
 
 DIAGNOSTICS_PERIOD_S = 0.5
@@ -25,6 +26,22 @@ def declare_common(node):
                    f'empty = explicit parameters; one of {", ".join(SCENARIO_NAMES)}',
                    read_only=True)
     return bool(lockstep), (get_scenario(name) if name else None)
+
+
+def decode_input(node, parse, buf):
+    """``parse(buf)`` -> (stamp ns, value) of an inbound CDR payload, counted on the node: a
+    malformed one in ``node.malformed`` (returns (None, None)), a non-finite one (value None) in
+    ``node.dropped``; a good one advances the node's StampClock in lockstep."""
+    try:
+        stamp, value = parse(buf)
+    except CdrError:
+        node.malformed += 1
+        return None, None
+    if value is None:
+        node.dropped += 1
+    elif node.lockstep:
+        node.clock.observe(stamp)
+    return stamp, value
 
 
 def wall_timer(node, period_s, callback):

@@ -16,8 +16,8 @@ Ctrl-C (the SIGINT guard condition) and context shutdown. Not kept: callback gro
 every callback runs to completion in turn) and rclpy's one-callback-per-``spin_once`` granularity
 (here ``spin_once`` runs every callback that is ready).
 
-It uses rclpy's own wait-set binding (``rclpy.impl.implementation_singleton``), the same one rclpy's
-executors use; ``QUAD_FNTSMC_EXECUTOR=single`` falls back to rclpy's executor.
+It uses rclpy's own wait-set binding (``rclpy.impl.implementation_singleton``), the same one
+rclpy's executors use; ``QUAD_FNTSMC_EXECUTOR=single`` falls back to rclpy's executor.
 """
 
 import contextlib

@@ -18,7 +18,8 @@ from quad_fntsmc.core.controllers import CONTROLLER_NAMES, make_position_control
 from quad_fntsmc.core.types import Reference
 from quad_fntsmc.core.vehicle import VehicleParams
 from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D, qos
-from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, declare_common, run, wall_timer
+from quad_fntsmc.nodes.common import (DIAGNOSTICS_PERIOD_S, declare_common, decode_input,
+                                     run, wall_timer)
 from quad_fntsmc.nodes.failsafe import (ModeLog, PositionMode as M, RateMeter, StampClock,
                                         Watchdog, WatchdogClock, level_setpoint)
 from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare_vehicle,
@@ -90,18 +91,6 @@ class PositionControllerNode(Node):
         wall_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
     # ----- inputs ----------------------------------------------------------------------------
-    def _decode(self, parse, buf):
-        try:
-            stamp, value = parse(buf)
-        except cdr.CdrError:
-            self.malformed += 1
-            return None, None
-        if value is None:
-            self.dropped += 1
-        elif self.lockstep:
-            self.clock.observe(stamp)
-        return stamp, value
-
     def _skip(self, buf, watchdog):
         """Lockstep: True for an input of a step the loop will not run (before the next due
         time, not a re-sent one); only its stamp is read (it still feeds the watchdog)."""
@@ -120,7 +109,7 @@ class PositionControllerNode(Node):
     def _on_odom(self, buf):
         if self._skip(buf, self.odom_wd):
             return
-        stamp, state = self._decode(C.state_from_odometry_cdr, buf)
+        stamp, state = decode_input(self, C.state_from_odometry_cdr, buf)
         if state is None:
             return
         self.state = state
@@ -132,7 +121,7 @@ class PositionControllerNode(Node):
     def _on_ref(self, buf):
         if self._skip(buf, self.ref_wd):
             return
-        stamp, ref = self._decode(C.reference_from_cdr, buf)
+        stamp, ref = decode_input(self, C.reference_from_cdr, buf)
         if ref is None:
             return
         self.ref = ref
