@@ -2,6 +2,7 @@
 
 import os
 import sys
+import threading
 
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -69,9 +70,27 @@ def make_executor():
     return LeanExecutor()
 
 
+SHUTDOWN_GRACE_S = 3.0
+"""After the context shuts down (Ctrl-C, SIGTERM, ``rclpy.shutdown``), the process exits within
+this wall time even if a teardown step hangs (seen once in CI: a node that had to be SIGKILLed)."""
+
+
+def _exit_after_shutdown(name):
+    def arm():
+        def force():
+            print(f'[{name}] teardown did not finish {SHUTDOWN_GRACE_S:g} s after shutdown: '
+                  'exiting', file=sys.stderr, flush=True)
+            os._exit(0)
+        timer = threading.Timer(SHUTDOWN_GRACE_S, force)
+        timer.daemon = True
+        timer.start()
+    return arm
+
+
 def run(node_cls, args=None):
     """Jazzy main(): init, spin, clean shutdown; a ConfigError exits 1 with its message."""
     rclpy.init(args=args)
+    rclpy.get_default_context().on_shutdown(_exit_after_shutdown(node_cls.__name__))
     node = None
     code = 0
     try:
