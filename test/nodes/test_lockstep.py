@@ -69,6 +69,9 @@ def test_lockstep_graph_matches_offline_simulator(launch, probe, tmp_path, scena
     rmse_offline = offline.metrics['rmse_position_m']
     n_expected = int(round((duration_s - 5.0) * sc.control_rate_hz))
     assert len(keys) >= 0.98 * n_expected, (len(keys), n_expected)
+    # lockstep_wait_subscribers: the plant held step 0 until the probe had matched, so the
+    # probe saw every step from the first one
+    assert sorted(truth) == [k * int(round(1e9 / sc.control_rate_hz)) for k in range(n_steps)]
     assert abs(rmse_graph - rmse_offline) <= 0.1 * rmse_offline, (rmse_graph, rmse_offline)
     # same flight, sample by sample (the graph runs the same kernels on the same inputs)
     t_log = np.round(offline.log['t'] * 1e9).astype(np.int64)
