@@ -409,8 +409,13 @@ class Plant:
 
     def measure(self):
         """The measured (noisy) state (State)."""
+        return State.from_array(self.measure_array())
+
+    def measure_array(self):
+        """The measured state as the kernel array (``layout.P``, ``V``, ``Q``, ``W``; a buffer
+        reused by the next call)."""
         measure(self.x, self._noise, self.seed, self.steps, self._meas)
-        return State.from_array(self._meas)
+        return self._meas
 
 
 def _per_run(value, n, name):

@@ -167,16 +167,59 @@ def encode_odometry(stamp_ns, frame_id, child_frame_id, pose, pose_covariance, t
     return w.bytes()
 
 
-def decode_odometry(buf):
-    """nav_msgs/Odometry -> (stamp ns, frame_id, child_frame_id, pose 7-tuple, twist 6-tuple)."""
+STAMP_LE = _STAMP['<']
+POSE_LE = _doubles('<', 7)
+TWIST_LE = _doubles('<', 6)
+
+
+def odometry_offsets(buf):
+    """Byte offsets (stamp, pose, twist) of a serialized Odometry (``pack_into`` targets)."""
     r = _Reader(buf)
-    stamp, frame = r.header()
-    child = r.string()
-    pose = r.doubles(7)
-    r.pos += 36 * 8
-    twist = r.doubles(6)
-    r.doubles(36)                   # the covariance must be there (truncation check)
-    return stamp, frame, child, pose, twist
+    r.header()
+    r.string()
+    r._align(8)
+    return 4, r.pos, r.pos + (7 + 36) * 8
+
+
+_HEADER = {'<': struct.Struct('<iII'), '>': struct.Struct('>iII')}
+_POSE = {'<': _doubles('<', 7), '>': _doubles('>', 7)}
+_TWIST = {'<': _doubles('<', 6), '>': _doubles('>', 6)}
+_ODOM_TAIL = (7 + 36 + 6 + 36) * 8
+
+
+def decode_odometry(buf):
+    """nav_msgs/Odometry -> (stamp ns, frame_id, child_frame_id, pose 7-tuple, twist 6-tuple).
+
+    (Straight-line offsets instead of the general reader: this runs for every odometry sample.)
+    """
+    if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
+        msg = 'not a CDR payload (bad encapsulation header)'
+        raise CdrError(msg)
+    order = '<' if buf[1] == 1 else '>'
+    try:
+        sec, nanosec, n = _HEADER[order].unpack_from(buf, 4)
+        at = 16
+        frames = []
+        for i in range(2):
+            if i:
+                at += -(at - 4) % 4
+                (n,) = _U32[order].unpack_from(buf, at)
+                at += 4
+            if n < 1 or at + n > len(buf):
+                msg = f'CDR string of length {n} at byte {at} does not fit'
+                raise CdrError(msg)
+            frames.append(bytes(buf[at:at + n - 1]).decode('utf-8', errors='replace'))
+            at += n
+        at += -(at - 4) % 8
+        if at + _ODOM_TAIL > len(buf):
+            msg = f'CDR payload truncated: Odometry needs {at + _ODOM_TAIL} bytes, has {len(buf)}'
+            raise CdrError(msg)
+        pose = _POSE[order].unpack_from(buf, at)
+        twist = _TWIST[order].unpack_from(buf, at + 43 * 8)
+    except struct.error:
+        msg = 'CDR payload truncated'
+        raise CdrError(msg) from None
+    return sec * 1_000_000_000 + nanosec, frames[0], frames[1], pose, twist
 
 
 # ----- geometry_msgs ---------------------------------------------------------------------------

@@ -87,15 +87,36 @@ ZERO_COVARIANCE = diagonal_covariance(0.0)
 def odometry_cdr(state, stamp_ns, pose_covariance=ZERO_COVARIANCE,
                  twist_covariance=ZERO_COVARIANCE):
     """nav_msgs/Odometry (REP-105) of a core State: twist in base_link FLU (State v is ENU)."""
-    q = state.quaternion
-    v_body = rotation_matrix(q).T @ state.velocity
-    p, w = state.position, state.angular_velocity
-    return cdr.encode_odometry(
-        stamp_ns, WORLD_FRAME, BODY_FRAME,
-        (float(p[0]), float(p[1]), float(p[2]), float(q[0]), float(q[1]), float(q[2]),
-         float(q[3])), pose_covariance,
-        (float(v_body[0]), float(v_body[1]), float(v_body[2]), float(w[0]), float(w[1]),
-         float(w[2])), twist_covariance)
+    return OdometryWriter(pose_covariance, twist_covariance)(state.to_meas(), stamp_ns)
+
+
+class OdometryWriter:
+    """nav_msgs/Odometry (REP-105) bytes of core.layout state arrays (twist in base_link FLU,
+    the array's velocity is world ENU): frames and covariances are laid out once; a call writes
+    the stamp and the 13 pose/twist values into a copy (about a microsecond; the plant calls it
+    every step)."""
+
+    def __init__(self, pose_covariance=ZERO_COVARIANCE, twist_covariance=ZERO_COVARIANCE):
+        self._buf = bytearray(cdr.encode_odometry(0, WORLD_FRAME, BODY_FRAME, (0.0,) * 7,
+                                                  pose_covariance, (0.0,) * 6, twist_covariance))
+        self._stamp_at, self._pose_at, self._twist_at = cdr.odometry_offsets(self._buf)
+
+    def __call__(self, x, stamp_ns):
+        """The bytes for state array ``x`` (P, V world, Q, W) at ``stamp_ns``; None if a value is
+        not finite."""
+        px, py, pz, vx, vy, vz, qx, qy, qz, qw, wx, wy, wz = x[:13].tolist()
+        # body velocity = conj(q) * v * q: v + w t + q_v x t with q_v = -(qx, qy, qz), t = 2 q_v x v
+        tx, ty, tz = 2.0 * (vy * qz - vz * qy), 2.0 * (vz * qx - vx * qz), 2.0 * (vx * qy - vy * qx)
+        bx = vx + qw * tx - (qy * tz - qz * ty)
+        by = vy + qw * ty - (qz * tx - qx * tz)
+        bz = vz + qw * tz - (qx * ty - qy * tx)
+        if not math.isfinite(px + py + pz + qx + qy + qz + qw + bx + by + bz + wx + wy + wz):
+            return None
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        cdr.STAMP_LE.pack_into(self._buf, self._stamp_at, sec, nanosec)
+        cdr.POSE_LE.pack_into(self._buf, self._pose_at, px, py, pz, qx, qy, qz, qw)
+        cdr.TWIST_LE.pack_into(self._buf, self._twist_at, bx, by, bz, wx, wy, wz)
+        return bytes(self._buf)
 
 
 def _all_finite(values):
@@ -106,15 +127,22 @@ def state_from_odometry_cdr(buf):
     """(stamp ns, core State with velocity rotated into world ENU); State None if a field is
     NaN/inf or the quaternion is zero."""
     stamp, _frame, _child, pose, twist = cdr.decode_odometry(buf)
-    if not (_all_finite(pose) and _all_finite(twist)):
+    px, py, pz, qx, qy, qz, qw = pose
+    bx, by, bz, wx, wy, wz = twist
+    if not math.isfinite(px + py + pz + qx + qy + qz + qw + bx + by + bz + wx + wy + wz):
         return stamp, None
-    q = np.array(pose[3:])
-    norm = math.sqrt(float(q @ q))
+    norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
     if norm < 1e-9:
         return stamp, None
-    q /= norm
-    return stamp, State(np.array(pose[:3]), rotation_matrix(q) @ np.array(twist[:3]), q,
-                        np.array(twist[3:]))
+    if abs(norm - 1.0) > 1e-12:     # a unit quaternion passes bit for bit (lockstep = offline)
+        qx, qy, qz, qw = qx / norm, qy / norm, qz / norm, qw / norm
+    # world velocity = q * v_body * conj(q): v + w t + q_v x t with t = 2 q_v x v
+    tx, ty, tz = 2.0 * (qy * bz - qz * by), 2.0 * (qz * bx - qx * bz), 2.0 * (qx * by - qy * bx)
+    return stamp, State(np.array((px, py, pz)),
+                        np.array((bx + qw * tx + qy * tz - qz * ty,
+                                  by + qw * ty + qz * tx - qx * tz,
+                                  bz + qw * tz + qx * ty - qy * tx)),
+                        np.array((qx, qy, qz, qw)), np.array((wx, wy, wz)))
 
 
 # ----- reference -----------------------------------------------------------------------------

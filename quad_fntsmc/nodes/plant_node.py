@@ -7,6 +7,7 @@ first command arrives. Lockstep: step k is published, the plant waits for ``wren
 t_k, integrates one control period and publishes step k + 1 (docs/interfaces.md, lockstep).
 """
 
+import math
 import time
 
 from geometry_msgs.msg import WrenchStamped
@@ -21,6 +22,8 @@ from quad_fntsmc.nodes.sim_backend import BACKENDS, make_backend
 from quad_fntsmc.errors import ConfigError
 
 
+AUDIENCE_SETTLE_S = 0.2
+"""Lockstep: step 0 is held this long after the awaited subscribers have matched."""
 MAX_CATCH_UP = 10
 """Real time: at most this many control periods are integrated in one late timer tick."""
 
@@ -69,8 +72,11 @@ class PlantNode(Node):
         self.wrench = None
         self.wrench_ns = None
         self.dropped = self.malformed = self.resends = self.n_sat = 0
+        self.audience_since = None
         pose_var, twist_var = self.backend.noise_variances()
-        self.covariances = (C.diagonal_covariance(pose_var), C.diagonal_covariance(twist_var))
+        self.odom_writer = C.OdometryWriter(C.diagonal_covariance(pose_var),
+                                            C.diagonal_covariance(twist_var))
+        self.truth_writer = C.OdometryWriter()
         self.wall0 = time.monotonic()
         self.progress_wall = time.monotonic()
         self.step_msgs = None
@@ -116,7 +122,16 @@ class PlantNode(Node):
                 self._publish_step()
 
     def _holding(self):
-        return self.k == 0 and self.truth_pub.get_subscription_count() < self.wait_subscribers
+        """Lockstep step 0 waits for ``lockstep_wait_subscribers`` on ground truth, and then for
+        AUDIENCE_SETTLE_S more: the writer sees a reader before the reader has matched it."""
+        if self.k != 0 or self.wait_subscribers == 0:
+            return False
+        if self.truth_pub.get_subscription_count() < self.wait_subscribers:
+            self.audience_since = None
+            return True
+        if self.audience_since is None:
+            self.audience_since = time.monotonic()
+        return time.monotonic() - self.audience_since < AUDIENCE_SETTLE_S
 
     def _on_timer(self):
         # real time: integrate the wall time since the last tick (whole control periods, at most
@@ -152,12 +167,12 @@ class PlantNode(Node):
 
     def _publish_step(self):
         ns = self._stamp_ns()
-        truth, meas = self.backend.truth(), self.backend.measure()
-        if not (truth.is_finite() and meas.is_finite()):
+        odom = self.odom_writer(self.backend.measure_array(), ns)
+        if odom is None or not math.isfinite(float(self.backend.truth_array()[:13].sum())):
             self.get_logger().error('plant state is not finite: stopping', throttle_duration_sec=2.0)
             self.state = 'FINISHED'
             return
-        self.step_msgs = (ns, C.odometry_cdr(meas, ns, *self.covariances))
+        self.step_msgs = (ns, odom)
         self._send()
 
     def _send(self):
@@ -168,7 +183,7 @@ class PlantNode(Node):
         if self.clock_pub is not None:
             self.clock_pub.publish(cdr.encode_clock(ns))
         if self.truth_pub.get_subscription_count():
-            self.truth_pub.publish(C.odometry_cdr(self.backend.truth(), ns))
+            self.truth_pub.publish(self.truth_writer(self.backend.truth_array(), ns))
 
     def _check_resend(self):
         if self.k == 0 and self.wrench_ns == 0 and self.state == 'WAITING' and \

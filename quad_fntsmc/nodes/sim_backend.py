@@ -1,8 +1,9 @@
 """The ``sim`` plant backend: ``core.sim.Plant`` configured from parameters or a scenario.
 
 A backend is what the plant node steps: ``reset()``, ``step(thrust, torque, duration_s)``,
-``truth()`` / ``measure()`` (core States), ``noise_variances()`` and the attributes ``t`` [s]
-(physics time since the start), ``steps`` and ``saturated``.
+``truth()`` / ``measure()`` (core States), ``truth_array()`` / ``measure_array()`` (the same as
+``core.layout`` arrays), ``noise_variances()`` and the attributes ``t`` [s] (physics time since
+the start), ``steps`` and ``saturated``.
 """
 
 import numpy as np
@@ -104,6 +105,14 @@ class SimBackend:
 
     def measure(self):
         return self.plant.measure()
+
+    def truth_array(self):
+        """The true state as the kernel array (``core.layout``; the plant's own, do not modify)."""
+        return self.plant.x
+
+    def measure_array(self):
+        """The measured state as the kernel array (a buffer reused by the next call)."""
+        return self.plant.measure_array()
 
     def noise_variances(self):
         """(pose variances (6,), twist variances (6,)) for the odometry covariance."""
