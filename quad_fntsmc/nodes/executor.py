@@ -63,6 +63,9 @@ class _Entities:
         self.timer_handles = [(t.handle, t) for t in self.timers]
 
     def close(self):
+        # the wait set goes first and explicitly (not at garbage collection, which may come after
+        # its context is gone), then the handles it pointed to are released
+        self.wait_set.destroy_when_not_in_use()
         self.stack.close()
 
 
