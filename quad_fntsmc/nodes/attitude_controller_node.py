@@ -8,18 +8,17 @@ Failsafes: LEVEL_DESCENT (setpoint stale), BLIND_DESCENT (odometry stale or inva
 """
 
 import numpy as np
-from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from std_msgs.msg import Float64
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from quad_fntsmc.core.controllers import CONTROLLER_NAMES, make_attitude_controller
 from quad_fntsmc.core.vehicle import VehicleParams
 from quad_fntsmc.errors import ConfigError
 from quad_fntsmc.nodes import conversions as C, diagnostics as D, qos
-from quad_fntsmc.nodes.common import (DIAGNOSTICS_PERIOD_S, declare_common, decode_input,
-                                     run, wall_timer)
+from quad_fntsmc.nodes.common import (DIAGNOSTICS_PERIOD_S, SideStreams, declare_common,
+                                     decode_input, remember, run, wall_timer)
 from quad_fntsmc.nodes.failsafe import (AttitudeMode as M, ModeLog, RateMeter, StampClock,
                                         Watchdog, WatchdogClock, level_setpoint)
 from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare_vehicle,
@@ -77,11 +76,7 @@ class AttitudeControllerNode(Node):
         self.rate = RateMeter()
         self.odoms, self.sps, self.done = {}, {}, {}
         self.pub = self.create_publisher(WrenchStamped, 'wrench_cmd', qos.stream_publisher())
-        self.est_pub = self.create_publisher(Vector3Stamped, '~/rbfnn/estimate',
-                                             qos.stream_publisher())
-        self.s_pub = self.create_publisher(Vector3Stamped, '~/sliding_surface',
-                                           qos.stream_publisher())
-        self.w_pub = self.create_publisher(Float64, '~/rbfnn/weight_norm', qos.stream_publisher())
+        self.side = SideStreams(self, C.BODY_FRAME)
         self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
                                               qos.diagnostics_publisher())
         sub_qos = qos.stream_subscriber(self.lockstep)
@@ -192,18 +187,8 @@ class AttitudeControllerNode(Node):
         msg = C.wrench_cdr(thrust, torque, stamp_ns)
         self.pub.publish(msg)
         if self.lockstep:
-            self.done[stamp_ns] = msg
-            while len(self.done) > CACHE:
-                self.done.pop(min(self.done))
-        if cmd is not None and C.finite(cmd.fhat, cmd.s, cmd.weight_norm):
-            # side streams: built and sent only when someone listens (each publish costs tens
-            # of microseconds of DDS work per step even with no reader)
-            if self.est_pub.get_subscription_count():
-                self.est_pub.publish(C.vector3_cdr(cmd.fhat, stamp_ns, C.BODY_FRAME))
-            if self.s_pub.get_subscription_count():
-                self.s_pub.publish(C.vector3_cdr(cmd.s, stamp_ns, C.BODY_FRAME))
-            if self.w_pub.get_subscription_count():
-                self.w_pub.publish(C.float64_cdr(cmd.weight_norm))
+            remember(self.done, stamp_ns, msg, CACHE)
+        self.side.publish(cmd, stamp_ns)
 
     def _publish_diagnostics(self):
         mode = self._update_mode()

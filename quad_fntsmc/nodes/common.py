@@ -1,15 +1,19 @@
-"""Pieces every node shares: the common parameters, the Jazzy main() idiom, diagnostics timer."""
+"""Pieces the nodes share: the common parameters, the Jazzy main() idiom, the executor choice,
+input decoding with counters, a controller's side streams, the lockstep answer cache."""
 
 import os
 import sys
 import threading
 
 import rclpy
+from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
+from std_msgs.msg import Float64
 
 from quad_fntsmc.core.scenarios import SCENARIO_NAMES, get_scenario
 from quad_fntsmc.errors import ConfigError
+from quad_fntsmc.nodes import conversions as C, qos
 from quad_fntsmc.nodes.cdr import CdrError
 from quad_fntsmc.nodes.params import declare
 
@@ -43,6 +47,39 @@ def decode_input(node, parse, buf):
     elif node.lockstep:
         node.clock.observe(stamp)
     return stamp, value
+
+
+class SideStreams:
+    """A controller's side streams: ``~/rbfnn/estimate`` and ``~/sliding_surface``
+    (Vector3Stamped in ``frame``), ``~/rbfnn/weight_norm`` (Float64); each is built and sent only
+    while subscribed (a publish costs tens of microseconds of DDS work even with no reader)."""
+
+    def __init__(self, node, frame):
+        self.frame = frame
+        self.estimate = node.create_publisher(Vector3Stamped, '~/rbfnn/estimate',
+                                              qos.stream_publisher())
+        self.surface = node.create_publisher(Vector3Stamped, '~/sliding_surface',
+                                             qos.stream_publisher())
+        self.weight_norm = node.create_publisher(Float64, '~/rbfnn/weight_norm',
+                                                 qos.stream_publisher())
+
+    def publish(self, out, stamp_ns):
+        """``out``: a core output with ``fhat``, ``s``, ``weight_norm`` (None: nothing to send)."""
+        if out is None or not C.finite(out.fhat, out.s, out.weight_norm):
+            return
+        if self.estimate.get_subscription_count():
+            self.estimate.publish(C.vector3_cdr(out.fhat, stamp_ns, self.frame))
+        if self.surface.get_subscription_count():
+            self.surface.publish(C.vector3_cdr(out.s, stamp_ns, self.frame))
+        if self.weight_norm.get_subscription_count():
+            self.weight_norm.publish(C.float64_cdr(out.weight_norm))
+
+
+def remember(cache, stamp_ns, msg, size):
+    """Lockstep: keep ``msg`` as the answer to ``stamp_ns``, the newest ``size`` answers only."""
+    cache[stamp_ns] = msg
+    while len(cache) > size:
+        cache.pop(min(cache))
 
 
 def wall_timer(node, period_s, callback):

@@ -8,18 +8,16 @@ goes on without waiting for this node in between. Failsafes: HOLD, BLIND_HOLD ->
 """
 
 
-from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from std_msgs.msg import Float64
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from quad_fntsmc.core.controllers import CONTROLLER_NAMES, make_position_controller
 from quad_fntsmc.core.types import Reference
 from quad_fntsmc.core.vehicle import VehicleParams
 from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D, qos
-from quad_fntsmc.nodes.common import (DIAGNOSTICS_PERIOD_S, declare_common, decode_input,
-                                     run, wall_timer)
+from quad_fntsmc.nodes.common import (DIAGNOSTICS_PERIOD_S, SideStreams, declare_common,
+                                     decode_input, remember, run, wall_timer)
 from quad_fntsmc.nodes.failsafe import (ModeLog, PositionMode as M, RateMeter, StampClock,
                                         Watchdog, WatchdogClock, level_setpoint)
 from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare_vehicle,
@@ -75,11 +73,7 @@ class PositionControllerNode(Node):
         self.odoms, self.refs, self.done = {}, {}, {}
         self.pub = self.create_publisher(MultiDOFJointTrajectory, 'attitude_setpoint',
                                          qos.stream_publisher())
-        self.est_pub = self.create_publisher(Vector3Stamped, '~/rbfnn/estimate',
-                                             qos.stream_publisher())
-        self.s_pub = self.create_publisher(Vector3Stamped, '~/sliding_surface',
-                                           qos.stream_publisher())
-        self.w_pub = self.create_publisher(Float64, '~/rbfnn/weight_norm', qos.stream_publisher())
+        self.side = SideStreams(self, C.WORLD_FRAME)
         self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
                                               qos.diagnostics_publisher())
         sub_qos = qos.stream_subscriber(self.lockstep)
@@ -190,18 +184,8 @@ class PositionControllerNode(Node):
         msg = C.setpoint_cdr(sp, stamp_ns, self.period_ns if hold_ns is None else hold_ns)
         self.pub.publish(msg)
         if self.lockstep:
-            self.done[stamp_ns] = msg
-            while len(self.done) > CACHE:
-                self.done.pop(min(self.done))
-        if info is not None and C.finite(info.fhat, info.s, info.weight_norm):
-            # side streams: built and sent only when someone listens (each publish costs tens
-            # of microseconds of DDS work per step even with no reader)
-            if self.est_pub.get_subscription_count():
-                self.est_pub.publish(C.vector3_cdr(info.fhat, stamp_ns, C.WORLD_FRAME))
-            if self.s_pub.get_subscription_count():
-                self.s_pub.publish(C.vector3_cdr(info.s, stamp_ns, C.WORLD_FRAME))
-            if self.w_pub.get_subscription_count():
-                self.w_pub.publish(C.float64_cdr(info.weight_norm))
+            remember(self.done, stamp_ns, msg, CACHE)
+        self.side.publish(info, stamp_ns)
 
     def _publish_diagnostics(self):
         mode = self._update_mode()
