@@ -76,9 +76,12 @@ class StampClock(WatchdogClock):
         self._stamp_ns = None
 
     def observe(self, stamp_ns):
-        """An input stamped ``stamp_ns`` [ns] arrived."""
+        """An input stamped ``stamp_ns`` [ns] arrived: the plant is alive, so the wall-clock
+        continuation restarts here even if the stamp did not advance (a re-sent step; counting on
+        from an earlier stall would make a fresh input look old and switch the step to HOLD)."""
         if self._stamp_ns is None or stamp_ns > self._stamp_ns:
             self._stamp_ns = stamp_ns
+        self._last_node, self._last_wall = self.node_time(), time.monotonic()
 
     def node_time(self):
         return 0.0 if self._stamp_ns is None else self._stamp_ns * 1e-9

@@ -31,15 +31,12 @@ LOCKSTEP = """
 """
 
 
-@pytest.mark.parametrize('scenario,duration_s,position_rate_hz,max_dev_m', [
-    ('helix_disturbed', 12.0, None, 1e-3),  # disturbances from t = 10 s, figures from t = 5 s
-    # the position loop every 5th step: the setpoint stands. In about 1 run in 5 this flight
-    # leaves the offline one at step 3 by 2e-6 m and ends 4.5 mm away (same RMSE to 1e-5): an
-    # open start-up race (see the issue note), hence the looser per-sample bound here
-    ('helix', 8.0, 100.0, 1e-2),
+@pytest.mark.parametrize('scenario,duration_s,position_rate_hz', [
+    ('helix_disturbed', 12.0, None),  # disturbances from t = 10 s, figures from t = 5 s
+    ('helix', 8.0, 100.0),            # the position loop every 5th step: the setpoint stands
 ])
 def test_lockstep_graph_matches_offline_simulator(launch, probe, tmp_path, scenario, duration_s,
-                                                  position_rate_hz, max_dev_m):
+                                                  position_rate_hz):
     """rmse_position_m through the graph is within 10 % of the offline run (same duration), and
     the flight is the offline one sample by sample."""
     ns = f'/ls_{scenario}'
@@ -82,4 +79,4 @@ def test_lockstep_graph_matches_offline_simulator(launch, probe, tmp_path, scena
     devs = [(k, np.linalg.norm(pos_log[k] - truth[k])) for k in sorted(truth) if k in pos_log]
     dev = max(d for _k, d in devs)
     first = next(((k, d) for k, d in devs if d > 1e-6), None)
-    assert dev < max_dev_m, (dev, first, len(truth), rmse_graph, rmse_offline)
+    assert dev < 1e-3, (dev, first, len(truth), rmse_graph, rmse_offline)
