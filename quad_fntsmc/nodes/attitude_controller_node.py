@@ -9,47 +9,44 @@ Failsafes: LEVEL_DESCENT (setpoint stale), BLIND_DESCENT (odometry stale or inva
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
-from nav_msgs.msg import Odometry
-from rclpy.node import Node
-from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from quad_fntsmc.core.controllers import CONTROLLER_NAMES, make_attitude_controller
-from quad_fntsmc.core.vehicle import VehicleParams
+from quad_fntsmc.core.controllers import make_attitude_controller
 from quad_fntsmc.errors import ConfigError
-from quad_fntsmc.nodes import conversions as C, diagnostics as D, qos
-from quad_fntsmc.nodes.common import (DIAGNOSTICS_PERIOD_S, SideStreams, declare_common,
-                                     decode_input, remember, run, wall_timer)
-from quad_fntsmc.nodes.failsafe import (AttitudeMode as M, ModeLog, RateMeter, StampClock,
-                                        Watchdog, WatchdogClock, level_setpoint)
-from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare_vehicle,
-                                      warn_unknown_overrides)
-
-CACHE = 20
-
-RUNTIME = [
-    ('adapt', True, 'online estimation (RBFNN adaptation) enabled', None, None),
-    ('odom_timeout_s', 0.5, 'odometry older than this -> BLIND_DESCENT [s] (node time)',
-     0.001, 60.0),
-    ('setpoint_timeout_s', 0.5, 'setpoint older than this -> LEVEL_DESCENT [s] (node time)',
-     0.001, 60.0),
-    ('land_thrust_factor', 0.9, 'failsafe descent thrust as a fraction of the nominal hover '
-     'thrust [-]', 0.0, 1.0),
-    ('clock_stall_s', 1.0, 'sim clock not advancing for this wall time -> inputs stale [s]',
-     0.01, 60.0),
-]
+from quad_fntsmc.nodes import conversions as C
+from quad_fntsmc.nodes.common import decode_input, remember, run
+from quad_fntsmc.nodes.controller_node import CACHE, ControllerNode
+from quad_fntsmc.nodes.failsafe import AttitudeMode as M, level_setpoint
+from quad_fntsmc.nodes.params import declare
 
 
-class AttitudeControllerNode(Node):
-    """Attitude loop of the cascade."""
+class AttitudeControllerNode(ControllerNode):
+    """Attitude loop of the cascade (input ``attitude_setpoint``, watched as ``setpoint``)."""
+
+    RUNTIME = [
+        ('adapt', True, 'online estimation (RBFNN adaptation) enabled', None, None),
+        ('odom_timeout_s', 0.5, 'odometry older than this -> BLIND_DESCENT [s] (node time)',
+         0.001, 60.0),
+        ('setpoint_timeout_s', 0.5, 'setpoint older than this -> LEVEL_DESCENT [s] (node time)',
+         0.001, 60.0),
+        ('land_thrust_factor', 0.9, 'failsafe descent thrust as a fraction of the nominal hover '
+         'thrust [-]', 0.0, 1.0),
+        ('clock_stall_s', 1.0, 'sim clock not advancing for this wall time -> inputs stale [s]',
+         0.01, 60.0),
+    ]
+    MAKE = staticmethod(make_attitude_controller)
+    RATE = ('control_rate_hz', 500.0, 'attitude loop rate [Hz] in real-time mode (lockstep: '
+            'every step)', 5000.0)
+    OUTPUT = (WrenchStamped, 'wrench_cmd')
+    FRAME = C.BODY_FRAME
+    INPUT = ('attitude_setpoint', 'setpoint')
+    MODES = M
 
     def __init__(self):
         super().__init__('attitude_controller')
-        self.lockstep, scenario = declare_common(self)
-        name = declare(self, 'controller', 'fntsmc_rbfnn',
-                       f'controller, one of {", ".join(CONTROLLER_NAMES)}', read_only=True)
-        self.rate_hz = declare(self, 'rate_hz', scenario.control_rate_hz if scenario else 500.0,
-                               'attitude loop rate [Hz] in real-time mode (lockstep: every '
-                               'step)', 1.0, 5000.0, read_only=True)
+        self.sp = None
+        self.last_run_ns = self.last_stamp_ns = None
+
+    def _declare_extra(self):
         self.trigger = declare(self, 'trigger', 'odom', "real time: run the loop on each "
                                "odometry message ('odom', at most rate_hz; the rate_hz timer "
                                "takes over when odometry stops, for the failsafes) or on the "
@@ -57,35 +54,6 @@ class AttitudeControllerNode(Node):
         if self.trigger not in ('odom', 'timer'):
             msg = f"trigger: {self.trigger!r} is not one of ['odom', 'timer']"
             raise ConfigError(msg)
-        self.period_ns = int(round(1e9 / self.rate_hz))
-        self.last_run_ns = self.last_stamp_ns = None
-        vehicle = declare_vehicle(self, scenario.controller_vehicle if scenario
-                                  else VehicleParams())
-        self.cfg = Settings(self, RUNTIME)
-        self.ctrl = make_attitude_controller(name, vehicle, None, self.rate_hz)
-        self.gain_params = GainParameters(self, self.ctrl)
-        warn_unknown_overrides(self)
-        self.hover = vehicle.hover_thrust
-        self.clock = StampClock(self.cfg.clock_stall_s) if self.lockstep else \
-            WatchdogClock(self, self.cfg.clock_stall_s)
-        self.odom_wd = Watchdog(self.cfg.odom_timeout_s)
-        self.sp_wd = Watchdog(self.cfg.setpoint_timeout_s)
-        self.mode = ModeLog(self, M.NOMINAL)
-        self.state = self.sp = None
-        self.dropped = self.malformed = self.invalid = 0
-        self.rate = RateMeter()
-        self.odoms, self.sps, self.done = {}, {}, {}
-        self.pub = self.create_publisher(WrenchStamped, 'wrench_cmd', qos.stream_publisher())
-        self.side = SideStreams(self, C.BODY_FRAME)
-        self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
-                                              qos.diagnostics_publisher())
-        sub_qos = qos.stream_subscriber(self.lockstep)
-        self.create_subscription(Odometry, 'odom', self._on_odom, sub_qos, raw=True)
-        self.create_subscription(MultiDOFJointTrajectory, 'attitude_setpoint', self._on_sp,
-                                 sub_qos, raw=True)
-        if not self.lockstep:
-            self.create_timer(1.0 / self.rate_hz, self._on_timer)
-        wall_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
     # ----- inputs ----------------------------------------------------------------------------
     def _on_odom(self, buf):
@@ -107,21 +75,21 @@ class AttitudeControllerNode(Node):
                 self.last_run_ns, self.last_stamp_ns = now, stamp
                 self._step(now * 1e-9, stamp, state, self.sp)
 
-    def _on_sp(self, buf):
+    def _on_input(self, buf):
         stamp, held = decode_input(self, C.setpoint_from_cdr, buf)
         if held is None:
             return
         self.sp = held[0]
-        self.sp_wd.feed(self.clock.now())
+        self.input_wd.feed(self.clock.now())
         if self.lockstep:
-            self._lockstep(self.sps, stamp, held)
+            self._lockstep(self.inputs, stamp, held)
 
     def _lockstep(self, store, ns, value):
         if ns in self.done:
             self.pub.publish(self.done[ns])
             return
         store[ns] = value
-        for d in (self.odoms, self.sps):
+        for d in (self.odoms, self.inputs):
             while len(d) > CACHE:
                 d.pop(min(d))
         for t in sorted(k for k in self.odoms if k not in self.done):
@@ -133,12 +101,12 @@ class AttitudeControllerNode(Node):
     def _setpoint_for(self, t):
         """The setpoint that stands at step ``t``: stamped ``t``, or the latest earlier one
         whose hold (``time_from_start``) reaches past ``t``; None if the position loop is due."""
-        if t in self.sps:
-            return self.sps[t][0]
-        before = [k for k in self.sps if k < t]
+        if t in self.inputs:
+            return self.inputs[t][0]
+        before = [k for k in self.inputs if k < t]
         if before:
             k = max(before)
-            sp, hold_ns = self.sps[k]
+            sp, hold_ns = self.inputs[k]
             if t < k + hold_ns:
                 return sp
         return None
@@ -153,20 +121,17 @@ class AttitudeControllerNode(Node):
 
     # ----- loop ------------------------------------------------------------------------------
     def _update_mode(self):
-        now = self.clock.now()
-        self.odom_wd.timeout_s = self.cfg.odom_timeout_s
-        self.sp_wd.timeout_s = self.cfg.setpoint_timeout_s
-        self.clock.stall_s = self.cfg.clock_stall_s
+        now = self._now()
         if not self.odom_wd.fresh(now):
             self.mode.set(M.BLIND_DESCENT, now, f'odometry age {self.odom_wd.age(now):.2f} s')
-        elif not self.sp_wd.fresh(now):
-            self.mode.set(M.LEVEL_DESCENT, now, f'setpoint age {self.sp_wd.age(now):.2f} s')
+        elif not self.input_wd.fresh(now):
+            self.mode.set(M.LEVEL_DESCENT, now, f'setpoint age {self.input_wd.age(now):.2f} s')
         else:
             self.mode.set(M.NOMINAL, now)
         return self.mode.mode
 
     def _step(self, t, stamp_ns, state, sp):
-        if state is None or self.sp_wd.last is None:
+        if state is None or self.input_wd.last is None:
             return      # not started: no odometry or no setpoint yet
         mode = self._update_mode()
         descent = self.cfg.land_thrust_factor * self.hover
@@ -189,18 +154,6 @@ class AttitudeControllerNode(Node):
         if self.lockstep:
             remember(self.done, stamp_ns, msg, CACHE)
         self.side.publish(cmd, stamp_ns)
-
-    def _publish_diagnostics(self):
-        mode = self._update_mode()
-        now = self.clock.now()
-        level = D.OK if mode == M.NOMINAL else D.WARN
-        values = {'state': mode.value, 'controller': self.ctrl.name,
-                  'loop_rate_hz': self.rate.read(self.clock.node_time()),
-                  'odom_age_s': self.odom_wd.age(now), 'setpoint_age_s': self.sp_wd.age(now),
-                  'dropped_nonfinite': self.dropped, 'dropped_malformed': self.malformed,
-                  'invalid_outputs': self.invalid,
-                  'updates': self.rate.total, 'clock_stalled': self.clock.stalled}
-        self.diag_pub.publish(D.diagnostic_array(self, level, mode.value, values))
 
 
 def main(args=None):

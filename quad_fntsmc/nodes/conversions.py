@@ -105,8 +105,10 @@ class OdometryWriter:
         """The bytes for state array ``x`` (P, V world, Q, W) at ``stamp_ns``; None if a value is
         not finite."""
         px, py, pz, vx, vy, vz, qx, qy, qz, qw, wx, wy, wz = x[:13].tolist()
-        # body velocity = conj(q) * v * q: v + w t + q_v x t with q_v = -(qx, qy, qz), t = 2 q_v x v
-        tx, ty, tz = 2.0 * (vy * qz - vz * qy), 2.0 * (vz * qx - vx * qz), 2.0 * (vx * qy - vy * qx)
+        # body velocity = conj(q) * v * q: v + w t + q_v x t, q_v = -(qx, qy, qz), t = 2 q_v x v
+        tx = 2.0 * (vy * qz - vz * qy)
+        ty = 2.0 * (vz * qx - vx * qz)
+        tz = 2.0 * (vx * qy - vy * qx)
         bx = vx + qw * tx - (qy * tz - qz * ty)
         by = vy + qw * ty - (qz * tx - qx * tz)
         bz = vz + qw * tz - (qx * ty - qy * tx)

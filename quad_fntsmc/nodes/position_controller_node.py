@@ -8,81 +8,50 @@ goes on without waiting for this node in between. Failsafes: HOLD, BLIND_HOLD ->
 """
 
 
-from nav_msgs.msg import Odometry
-from rclpy.node import Node
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from quad_fntsmc.core.controllers import CONTROLLER_NAMES, make_position_controller
+from quad_fntsmc.core.controllers import make_position_controller
 from quad_fntsmc.core.types import Reference
-from quad_fntsmc.core.vehicle import VehicleParams
-from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D, qos
-from quad_fntsmc.nodes.common import (DIAGNOSTICS_PERIOD_S, SideStreams, declare_common,
-                                     decode_input, remember, run, wall_timer)
-from quad_fntsmc.nodes.failsafe import (ModeLog, PositionMode as M, RateMeter, StampClock,
-                                        Watchdog, WatchdogClock, level_setpoint)
-from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare_vehicle,
-                                      warn_unknown_overrides)
+from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D
+from quad_fntsmc.nodes.common import decode_input, remember, run
+from quad_fntsmc.nodes.controller_node import CACHE, ControllerNode
+from quad_fntsmc.nodes.failsafe import PositionMode as M, level_setpoint
 
-CACHE = 20
-"""Lockstep: how many stamps of each input / output are remembered (re-sends, reordering)."""
 DUE_TOLERANCE_NS = 1000
 """Lockstep: a step within this of the next due time is due (float periods)."""
 
-RUNTIME = [
-    ('adapt', True, 'online estimation (RBFNN adaptation) enabled', None, None),
-    ('odom_timeout_s', 0.5, 'odometry older than this -> BLIND_HOLD [s] (node time)', 0.001, 60.0),
-    ('reference_timeout_s', 0.5, 'reference older than this -> HOLD [s] (node time)', 0.001, 60.0),
-    ('hold_time_s', 2.0, 'BLIND_HOLD duration before BLIND_LAND [s]', 0.0, 600.0),
-    ('land_thrust_factor', 0.9, 'BLIND_LAND thrust as a fraction of the nominal hover thrust [-]',
-     0.0, 1.0),
-    ('clock_stall_s', 1.0, 'sim clock not advancing for this wall time -> inputs stale [s]',
-     0.01, 60.0),
-]
 
+class PositionControllerNode(ControllerNode):
+    """Position loop of the cascade (its input is ``reference``, watched as ``reference``)."""
 
-class PositionControllerNode(Node):
-    """Position loop of the cascade."""
+    RUNTIME = [
+        ('adapt', True, 'online estimation (RBFNN adaptation) enabled', None, None),
+        ('odom_timeout_s', 0.5, 'odometry older than this -> BLIND_HOLD [s] (node time)',
+         0.001, 60.0),
+        ('reference_timeout_s', 0.5, 'reference older than this -> HOLD [s] (node time)',
+         0.001, 60.0),
+        ('hold_time_s', 2.0, 'BLIND_HOLD duration before BLIND_LAND [s]', 0.0, 600.0),
+        ('land_thrust_factor', 0.9, 'BLIND_LAND thrust as a fraction of the nominal hover '
+         'thrust [-]', 0.0, 1.0),
+        ('clock_stall_s', 1.0, 'sim clock not advancing for this wall time -> inputs stale [s]',
+         0.01, 60.0),
+    ]
+    MAKE = staticmethod(make_position_controller)
+    RATE = ('position_rate_hz', 100.0, 'position loop rate [Hz] (lockstep: due every 1/rate_hz '
+            'of sim time)', 2000.0)
+    OUTPUT = (MultiDOFJointTrajectory, 'attitude_setpoint')
+    FRAME = C.WORLD_FRAME
+    INPUT = ('reference', 'reference')
+    MODES = M
 
     def __init__(self):
         super().__init__('position_controller')
-        self.lockstep, scenario = declare_common(self)
-        name = declare(self, 'controller', 'fntsmc_rbfnn',
-                       f'controller, one of {", ".join(CONTROLLER_NAMES)}', read_only=True)
-        self.rate_hz = declare(self, 'rate_hz', scenario.position_rate_hz if scenario else 100.0,
-                               'position loop rate [Hz] (lockstep: due every 1/rate_hz of sim '
-                               'time)', 1.0, 2000.0, read_only=True)
-        vehicle = declare_vehicle(self, scenario.controller_vehicle if scenario
-                                  else VehicleParams())
-        self.cfg = Settings(self, RUNTIME)
-        self.ctrl = make_position_controller(name, vehicle, None, self.rate_hz)
-        self.gain_params = GainParameters(self, self.ctrl)
-        warn_unknown_overrides(self)
-        self.hover = vehicle.hover_thrust
-        self.clock = StampClock(self.cfg.clock_stall_s) if self.lockstep else \
-            WatchdogClock(self, self.cfg.clock_stall_s)
-        self.odom_wd = Watchdog(self.cfg.odom_timeout_s)
-        self.ref_wd = Watchdog(self.cfg.reference_timeout_s)
-        self.mode = ModeLog(self, M.NOMINAL)
-        self.state = self.ref = self.hold_ref = None
+        self.ref = self.hold_ref = self.sp = None
         self.yaw = 0.0
-        self.sp = None
-        self.dropped = self.malformed = self.invalid = 0
-        self.rate = RateMeter()
-        self.period_ns = int(round(1e9 / self.rate_hz))
         self.next_due_ns = None
-        self.odoms, self.refs, self.done = {}, {}, {}
-        self.pub = self.create_publisher(MultiDOFJointTrajectory, 'attitude_setpoint',
-                                         qos.stream_publisher())
-        self.side = SideStreams(self, C.WORLD_FRAME)
-        self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
-                                              qos.diagnostics_publisher())
-        sub_qos = qos.stream_subscriber(self.lockstep)
-        self.create_subscription(Odometry, 'odom', self._on_odom, sub_qos, raw=True)
-        self.create_subscription(MultiDOFJointTrajectory, 'reference', self._on_ref, sub_qos,
-                                 raw=True)
-        if not self.lockstep:
-            self.create_timer(1.0 / self.rate_hz, self._on_timer)
-        wall_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+
+    def _level(self, mode):
+        return D.ERROR if mode == M.BLIND_LAND else super()._level(mode)
 
     # ----- inputs ----------------------------------------------------------------------------
     def _skip(self, buf, watchdog):
@@ -112,31 +81,31 @@ class PositionControllerNode(Node):
         if self.lockstep:
             self._lockstep(self.odoms, stamp, state)
 
-    def _on_ref(self, buf):
-        if self._skip(buf, self.ref_wd):
+    def _on_input(self, buf):
+        if self._skip(buf, self.input_wd):
             return
         stamp, ref = decode_input(self, C.reference_from_cdr, buf)
         if ref is None:
             return
         self.ref = ref
-        self.ref_wd.feed(self.clock.now())
+        self.input_wd.feed(self.clock.now())
         if self.lockstep:
-            self._lockstep(self.refs, stamp, ref)
+            self._lockstep(self.inputs, stamp, ref)
 
     def _lockstep(self, store, ns, value):
         if ns in self.done:
             self.pub.publish(self.done[ns])
             return
         store[ns] = value
-        for d in (self.odoms, self.refs):
+        for d in (self.odoms, self.inputs):
             while len(d) > CACHE:
                 d.pop(min(d))
-        if ns in self.odoms and ns in self.refs:
+        if ns in self.odoms and ns in self.inputs:
             if self.next_due_ns is not None and ns < self.next_due_ns - DUE_TOLERANCE_NS:
                 return  # not due: the last setpoint stands until next_due_ns (time_from_start)
             self.next_due_ns = (ns if self.next_due_ns is None else self.next_due_ns) + \
                 self.period_ns
-            self._step(ns * 1e-9, ns, self.odoms[ns], self.refs[ns],
+            self._step(ns * 1e-9, ns, self.odoms[ns], self.inputs[ns],
                        hold_ns=self.next_due_ns - DUE_TOLERANCE_NS - ns)
 
     def _on_timer(self):
@@ -145,22 +114,19 @@ class PositionControllerNode(Node):
 
     # ----- loop ------------------------------------------------------------------------------
     def _update_mode(self):
-        now = self.clock.now()
-        self.odom_wd.timeout_s = self.cfg.odom_timeout_s
-        self.ref_wd.timeout_s = self.cfg.reference_timeout_s
-        self.clock.stall_s = self.cfg.clock_stall_s
+        now = self._now()
         if not self.odom_wd.fresh(now):
             blind = self.mode.mode in (M.BLIND_HOLD, M.BLIND_LAND)
             land = blind and (self.mode.mode == M.BLIND_LAND or
                               self.mode.duration(now) >= self.cfg.hold_time_s)
             reason = f'odometry age {self.odom_wd.age(now):.2f} s'
             self.mode.set(M.BLIND_LAND if land else M.BLIND_HOLD, now, reason)
-        elif not self.ref_wd.fresh(now):
+        elif not self.input_wd.fresh(now):
             if self.mode.mode != M.HOLD:
                 src = self.ref if self.ref is not None else \
                     Reference(self.state.position, yaw=self.yaw)
                 self.hold_ref = Reference(src.position, yaw=src.yaw)
-            self.mode.set(M.HOLD, now, f'reference age {self.ref_wd.age(now):.2f} s')
+            self.mode.set(M.HOLD, now, f'reference age {self.input_wd.age(now):.2f} s')
         else:
             self.mode.set(M.NOMINAL, now)
         return self.mode.mode
@@ -186,18 +152,6 @@ class PositionControllerNode(Node):
         if self.lockstep:
             remember(self.done, stamp_ns, msg, CACHE)
         self.side.publish(info, stamp_ns)
-
-    def _publish_diagnostics(self):
-        mode = self._update_mode()
-        now = self.clock.now()
-        level = D.OK if mode == M.NOMINAL else (D.ERROR if mode == M.BLIND_LAND else D.WARN)
-        values = {'state': mode.value, 'controller': self.ctrl.name,
-                  'loop_rate_hz': self.rate.read(self.clock.node_time()),
-                  'odom_age_s': self.odom_wd.age(now), 'reference_age_s': self.ref_wd.age(now),
-                  'dropped_nonfinite': self.dropped, 'dropped_malformed': self.malformed,
-                  'invalid_outputs': self.invalid,
-                  'updates': self.rate.total, 'clock_stalled': self.clock.stalled}
-        self.diag_pub.publish(D.diagnostic_array(self, level, mode.value, values))
 
 
 def main(args=None):

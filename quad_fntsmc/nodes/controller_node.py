@@ -1,0 +1,104 @@
+"""What the position and attitude controller nodes share (one class, two subclasses).
+
+Parameters (``controller``, ``rate_hz``, ``vehicle.*``, the run-time settings, the gains),
+the core controller half, the watchdogs and their clock (``StampClock`` in lockstep), counters,
+the output, side-stream and diagnostics publishers, the ``odom`` + second-input subscriptions
+(raw CDR), the real-time loop timer and the diagnostics report. A subclass names its half and
+its streams in class attributes and implements ``_on_odom``, ``_on_input``, ``_on_timer``,
+``_update_mode`` and ``_step``.
+"""
+
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from quad_fntsmc.core.controllers import CONTROLLER_NAMES
+from quad_fntsmc.core.vehicle import VehicleParams
+from quad_fntsmc.nodes import diagnostics as D, qos
+from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, SideStreams, declare_common, wall_timer
+from quad_fntsmc.nodes.failsafe import ModeLog, RateMeter, StampClock, Watchdog, WatchdogClock
+from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare_vehicle,
+                                      warn_unknown_overrides)
+
+CACHE = 20
+"""Lockstep: how many stamps of each input / output are remembered (re-sends, reordering)."""
+
+
+class ControllerNode(Node):
+    """Base of the two controller nodes (see the module docstring)."""
+
+    RUNTIME = ()            # run-time settings: (name, default, description, min, max)
+    MAKE = None             # staticmethod: (name, vehicle, gains, rate_hz) -> core half
+    RATE = None             # (scenario attribute, default [Hz], description, max [Hz])
+    OUTPUT = None           # (message type, topic)
+    FRAME = None            # frame of the side streams
+    INPUT = None            # (topic, name): name gives <name>_timeout_s and <name>_age_s
+    MODES = None            # the failsafe-mode enum (its NOMINAL is the initial mode)
+
+    def __init__(self, node_name):
+        super().__init__(node_name)
+        self.lockstep, scenario = declare_common(self)
+        name = declare(self, 'controller', 'fntsmc_rbfnn',
+                       f'controller, one of {", ".join(CONTROLLER_NAMES)}', read_only=True)
+        attr, default, text, rate_max = self.RATE
+        self.rate_hz = declare(self, 'rate_hz', getattr(scenario, attr) if scenario else default,
+                               text, 1.0, rate_max, read_only=True)
+        self.period_ns = int(round(1e9 / self.rate_hz))
+        self._declare_extra()
+        vehicle = declare_vehicle(self, scenario.controller_vehicle if scenario
+                                  else VehicleParams())
+        self.cfg = Settings(self, self.RUNTIME)
+        self.ctrl = self.MAKE(name, vehicle, None, self.rate_hz)
+        self.gain_params = GainParameters(self, self.ctrl)
+        warn_unknown_overrides(self)
+        self.hover = vehicle.hover_thrust
+        self.clock = StampClock(self.cfg.clock_stall_s) if self.lockstep else \
+            WatchdogClock(self, self.cfg.clock_stall_s)
+        input_topic, self.input_name = self.INPUT
+        self.odom_wd = Watchdog(self.cfg.odom_timeout_s)
+        self.input_wd = Watchdog(self._input_timeout_s())
+        self.mode = ModeLog(self, self.MODES.NOMINAL)
+        self.state = None
+        self.dropped = self.malformed = self.invalid = 0
+        self.rate = RateMeter()
+        self.odoms, self.inputs, self.done = {}, {}, {}
+        self.pub = self.create_publisher(*self.OUTPUT, qos.stream_publisher())
+        self.side = SideStreams(self, self.FRAME)
+        self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
+                                              qos.diagnostics_publisher())
+        sub_qos = qos.stream_subscriber(self.lockstep)
+        self.create_subscription(Odometry, 'odom', self._on_odom, sub_qos, raw=True)
+        self.create_subscription(MultiDOFJointTrajectory, input_topic, self._on_input, sub_qos,
+                                 raw=True)
+        if not self.lockstep:
+            self.create_timer(1.0 / self.rate_hz, self._on_timer)
+        wall_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+
+    def _declare_extra(self):
+        """Hook: node-specific parameters (declared before the unknown-override check)."""
+
+    def _input_timeout_s(self):
+        return getattr(self.cfg, f'{self.input_name}_timeout_s')
+
+    def _now(self):
+        """Watchdog time [s], with the watchdogs' settings refreshed (they change at run time)."""
+        self.odom_wd.timeout_s = self.cfg.odom_timeout_s
+        self.input_wd.timeout_s = self._input_timeout_s()
+        self.clock.stall_s = self.cfg.clock_stall_s
+        return self.clock.now()
+
+    def _level(self, mode):
+        """Diagnostics level of a failsafe mode."""
+        return D.OK if mode == self.MODES.NOMINAL else D.WARN
+
+    def _publish_diagnostics(self):
+        mode = self._update_mode()
+        now = self.clock.now()
+        values = {'state': mode.value, 'controller': self.ctrl.name,
+                  'loop_rate_hz': self.rate.read(self.clock.node_time()),
+                  'odom_age_s': self.odom_wd.age(now),
+                  f'{self.input_name}_age_s': self.input_wd.age(now),
+                  'dropped_nonfinite': self.dropped, 'dropped_malformed': self.malformed,
+                  'invalid_outputs': self.invalid,
+                  'updates': self.rate.total, 'clock_stalled': self.clock.stalled}
+        self.diag_pub.publish(D.diagnostic_array(self, self._level(mode), mode.value, values))
