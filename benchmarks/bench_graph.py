@@ -104,10 +104,11 @@ def _start_graph(cfg, position_rate_hz=None):
                 for name, module in launcher.NODES]
     if position_rate_hz:
         extra = Path(scratch) / 'position_rate.yaml'
-        extra.write_text('/**/position_controller:\n  ros__parameters:\n'
-                         f'    rate_hz: {float(position_rate_hz)}\n')
+        extra.write_text(''.join(f'/**/{name}:\n  ros__parameters:\n'
+                                 f'    rate_hz: {float(position_rate_hz)}\n'
+                                 for name in ('position_controller', 'trajectory')))
         for child in children:
-            if child.name == 'position_controller':
+            if child.name in ('position_controller', 'trajectory'):
                 child.argv = [*child.argv, '--params-file', str(extra)]
     group = launcher.ProcessGroup(children, env=launcher.child_env(), echo=False)
     group.start()

@@ -13,8 +13,9 @@
 
 /**/trajectory:
   ros__parameters:
-    rate_hz: 100.0             # [Hz] real-time publish rate (lockstep: every /clock tick)
-    lockstep_lookahead_steps: 4  # lockstep: references published this many steps ahead of /clock
+    # rate_hz [Hz]: the reference rate; keep it the position loop's (both default to the
+    # scenario's position_rate_hz, 100 Hz without a scenario). Lockstep: one sample per period.
+    lockstep_lookahead_steps: 4  # lockstep: references published up to this many /clock ticks ahead
     # kind (hover | step | circle | helix | figure8 | waypoints) and its <kind>.<name> parameters
     # come from the scenario (default kind: hover at [0, 0, 1] m); set them here to override.
     goal.max_speed: 1.0        # [m/s] peak speed of goal_pose / parameter-change transfers
@@ -87,6 +88,7 @@
 /**/plant:
   ros__parameters:
     lockstep_resend_s: 0.5     # [s] wall: re-publish a step nobody answered
+    clock_rate_hz: 100.0       # [Hz of sim time] /clock rate (0 = every step; gazebo_ros publishes 10 Hz by default)
     lockstep_wait_subscribers: 0  # lockstep: hold step 0 until ground_truth/odom has this many subscribers (the launcher sets 1 for its monitor)
     # Not listed (command line / launcher): backend (sim; mavlink refused until the MAVLink
     # issue), publish_clock (true: exactly one plant per graph owns /clock), duration_s (0 = run

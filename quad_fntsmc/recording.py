@@ -218,6 +218,33 @@ def _held(t_src, values, t, width):
     return out
 
 
+JERK_SNAP_JOINT = 'jerk_snap'
+"""The reference's optional second joint (docs/interfaces.md; ``nodes.conversions`` writes it)."""
+
+
+def held_reference(t_src, ref, t):
+    """Reference position [m] at the times ``t``: the standing sample (the latest at or before)
+    carried forward by its own velocity, acceleration, jerk and snap for at most its hold
+    (``time_from_start``; 0: a plain zero-order hold). The trajectory node publishes in lockstep
+    one sample per position period (interfaces.md), and the offline simulator's figures use the
+    trajectory at every step; this rebuilds it between the samples."""
+    pos = _held(t_src, ref['position'], t, 3)
+    if ref['position'] is None:
+        return pos
+    idx = np.clip(_hold_index(t_src, t), 0, None)
+    dt = np.minimum(t - t_src[idx], ref['hold'][idx])[:, None]
+    return pos + dt * (ref['velocity'][idx] + dt / 2 * (ref['acceleration'][idx] + dt / 3 * (
+        ref['jerk'][idx] + dt / 4 * ref['snap'][idx])))
+
+
+def _point_joint(m, name, field):
+    """``field`` ('velocities' | 'accelerations') linear vector of joint ``name`` (zero if
+    absent) of the first point of a MultiDOFJointTrajectory."""
+    vectors = getattr(m.points[0], field)
+    i = list(m.joint_names).index(name) if name in m.joint_names else len(vectors)
+    return _v3(vectors[i].linear) if i < len(vectors) else (0.0, 0.0, 0.0)
+
+
 def attitude_error(q, qd):
     """Rotation angle [rad] between the unit quaternions (rows) ``q`` and ``qd``."""
     dot = np.abs(np.sum(q * qd, axis=1))
@@ -231,14 +258,21 @@ def build_log(capture, t0_s=0.0, duration_s=None):
     """Per-control-step arrays joined on the ``ground_truth/odom`` stamps (sim-log names).
 
     Every other stream is sampled with a zero-order hold at each true-state stamp (in lockstep
-    the stamps are identical, so this is an exact join). ``t`` is relative to ``t0_s``; samples
+    the stamps are identical, so this is an exact join); the reference is carried forward from
+    its standing sample by its derivatives (``held_reference``). ``t`` is relative to ``t0_s``; samples
     before the first reference/wrench or at/after ``duration_s`` are dropped.
     """
     t_gt, gt = _decode(capture, 'ground_truth', {
         'position': lambda m: _v3(m.pose.pose.position),
         'quaternion': lambda m: _quat(m.pose.pose.orientation)})
     t_ref, ref = _decode(capture, 'reference', {
-        'position': lambda m: _v3(m.points[0].transforms[0].translation)})
+        'position': lambda m: _v3(m.points[0].transforms[0].translation),
+        'velocity': lambda m: _point_joint(m, m.joint_names[0], 'velocities'),
+        'acceleration': lambda m: _point_joint(m, m.joint_names[0], 'accelerations'),
+        'jerk': lambda m: _point_joint(m, JERK_SNAP_JOINT, 'velocities'),
+        'snap': lambda m: _point_joint(m, JERK_SNAP_JOINT, 'accelerations'),
+        'hold': lambda m: m.points[0].time_from_start.sec +
+        m.points[0].time_from_start.nanosec * 1e-9})
     t_sp, sp = _decode(capture, 'attitude_setpoint', {
         'quaternion_d': lambda m: _quat(m.points[0].transforms[0].rotation)})
     t_w, w = _decode(capture, 'wrench', {
@@ -250,7 +284,7 @@ def build_log(capture, t0_s=0.0, duration_s=None):
     gt = {k: None if v is None else v[unique] for k, v in gt.items()}
     log = {'position': _held(t_gt, gt['position'], t_gt, 3),
            'quaternion': _held(t_gt, gt['quaternion'], t_gt, 4),
-           'position_ref': _held(t_ref, ref['position'], t_gt, 3),
+           'position_ref': held_reference(t_ref, ref, t_gt),
            'quaternion_d': _held(t_sp, sp['quaternion_d'], t_gt, 4),
            'thrust': _held(t_w, w['thrust'], t_gt, 1),
            'torque': _held(t_w, w['torque'], t_gt, 3),

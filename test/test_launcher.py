@@ -240,6 +240,34 @@ def test_figures_from_a_capture_match_the_definitions():
     assert short['t'].size == 500
 
 
+def test_held_reference_rebuilds_the_trajectory_between_samples():
+    """A helix sampled at 100 Hz (the lockstep reference of a 100 Hz position loop), read at
+    500 Hz: the standing sample carried forward by its derivatives is the trajectory (the
+    offline simulator's reference at every step) to < 1e-9 m; a plain hold would be ~4 mm off;
+    past its hold a sample is not extrapolated further."""
+    from quad_fntsmc.core import layout as L
+    from quad_fntsmc.core.scenarios import get_scenario
+    from quad_fntsmc.core.trajectory import make_trajectory
+    sc = get_scenario('helix')
+    traj = make_trajectory(sc.trajectory_kind, **sc.trajectory_params, t0=0.0)
+    t_src = np.arange(200) * 0.01
+    table = traj.sample(t_src)
+    ref = {'position': table[:, L.RP], 'velocity': table[:, L.RV],
+           'acceleration': table[:, L.RA], 'jerk': table[:, L.RJ], 'snap': table[:, L.RS],
+           'hold': np.full(200, 0.01)}
+    t = np.arange(1000) * 0.002
+    exact = traj.sample(t)[:, L.RP]
+    rebuilt = recording.held_reference(t_src, ref, t)
+    assert np.max(np.linalg.norm(rebuilt - exact, axis=1)) < 1e-9
+    held = ref['position'][np.arange(1000) // 5]
+    assert np.max(np.linalg.norm(held - exact, axis=1)) > 3e-3
+    ref['hold'][:] = 0.0            # no hold given: a zero-order hold
+    assert np.array_equal(recording.held_reference(t_src, ref, t), held)
+    ref['hold'][:] = 0.004          # held 4 ms: 6 and 8 ms after a sample read it at 4 ms
+    late = recording.held_reference(t_src, ref, np.array([0.004, 0.006, 0.008]))
+    assert np.array_equal(late[1], late[0]) and np.array_equal(late[2], late[0])
+
+
 def test_bag_round_trip(tmp_path):
     cap = _synthetic_capture(n=50)
     path = recording.write_bag(tmp_path / 'bag', cap, '/uav1')

@@ -13,8 +13,8 @@ from geometry_msgs.msg import WrenchStamped
 from quad_fntsmc.core.controllers import make_attitude_controller
 from quad_fntsmc.errors import ConfigError
 from quad_fntsmc.nodes import conversions as C
-from quad_fntsmc.nodes.common import decode_input, remember, run
-from quad_fntsmc.nodes.controller_node import CACHE, ControllerNode
+from quad_fntsmc.nodes.common import decode_input, run, standing
+from quad_fntsmc.nodes.controller_node import ControllerNode
 from quad_fntsmc.nodes.failsafe import AttitudeMode as M, level_setpoint
 from quad_fntsmc.nodes.params import declare
 
@@ -85,31 +85,13 @@ class AttitudeControllerNode(ControllerNode):
             self._lockstep(self.inputs, stamp, held)
 
     def _lockstep(self, store, ns, value):
-        if ns in self.done:
-            self.pub.publish(self.done[ns])
+        if not self._keep(store, ns, value):
             return
-        store[ns] = value
-        for d in (self.odoms, self.inputs):
-            while len(d) > CACHE:
-                d.pop(min(d))
-        for t in sorted(k for k in self.odoms if k not in self.done):
-            sp = self._setpoint_for(t)
+        for t in sorted(self.odoms):
+            sp = standing(self.inputs, t)
             if sp is None:
                 return      # steps run in order: wait for the position loop's setpoint
             self._step(t * 1e-9, t, self.odoms[t], sp)
-
-    def _setpoint_for(self, t):
-        """The setpoint that stands at step ``t``: stamped ``t``, or the latest earlier one
-        whose hold (``time_from_start``) reaches past ``t``; None if the position loop is due."""
-        if t in self.inputs:
-            return self.inputs[t][0]
-        before = [k for k in self.inputs if k < t]
-        if before:
-            k = max(before)
-            sp, hold_ns = self.inputs[k]
-            if t < k + hold_ns:
-                return sp
-        return None
 
     def _on_timer(self):
         ns = self.get_clock().now().nanoseconds
@@ -152,7 +134,7 @@ class AttitudeControllerNode(ControllerNode):
         msg = C.wrench_cdr(thrust, torque, stamp_ns)
         self.pub.publish(msg)
         if self.lockstep:
-            remember(self.done, stamp_ns, msg, CACHE)
+            self._answer(stamp_ns, msg)
         self.side.publish(cmd, stamp_ns)
 
 

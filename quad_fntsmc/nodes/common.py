@@ -19,6 +19,10 @@ from quad_fntsmc.nodes.params import declare
 
 DIAGNOSTICS_PERIOD_S = 0.5
 """Diagnostics are published on a wall-clock timer (they still go out when /clock stalls)."""
+CACHE = 20
+"""Lockstep: how many stamps of each input / output are remembered (re-sends, reordering)."""
+DUE_TOLERANCE_NS = 1000
+"""Lockstep: a step within this of the next due time of a period is due (float periods)."""
 
 
 def declare_common(node):
@@ -73,6 +77,20 @@ class SideStreams:
             self.surface.publish(C.vector3_cdr(out.s, stamp_ns, self.frame))
         if self.weight_norm.get_subscription_count():
             self.weight_norm.publish(C.float64_cdr(out.weight_norm))
+
+
+def standing(held, t_ns):
+    """Lockstep: of ``held`` {stamp ns: (value, hold ns)}, the value that stands at ``t_ns``:
+    stamped ``t_ns``, or the latest earlier one whose hold reaches past ``t_ns``; else None."""
+    if t_ns in held:
+        return held[t_ns][0]
+    before = [k for k in held if k < t_ns]
+    if before:
+        k = max(before)
+        value, hold_ns = held[k]
+        if t_ns < k + hold_ns:
+            return value
+    return None
 
 
 def remember(cache, stamp_ns, msg, size):

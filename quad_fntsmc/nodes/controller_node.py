@@ -15,13 +15,15 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from quad_fntsmc.core.controllers import CONTROLLER_NAMES
 from quad_fntsmc.core.vehicle import VehicleParams
 from quad_fntsmc.nodes import diagnostics as D, qos
-from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, SideStreams, declare_common, wall_timer
+from quad_fntsmc.nodes.common import (CACHE, DIAGNOSTICS_PERIOD_S, SideStreams, declare_common,
+                                      remember, wall_timer)
 from quad_fntsmc.nodes.failsafe import ModeLog, RateMeter, StampClock, Watchdog, WatchdogClock
 from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare_vehicle,
                                       warn_unknown_overrides)
 
-CACHE = 20
-"""Lockstep: how many stamps of each input / output are remembered (re-sends, reordering)."""
+
+BACKLOG = 256
+"""Lockstep: at most this many unanswered inputs of one kind are kept (the oldest goes first)."""
 
 
 class ControllerNode(Node):
@@ -73,6 +75,30 @@ class ControllerNode(Node):
         if not self.lockstep:
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
         wall_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+
+    # ----- lockstep bookkeeping ----------------------------------------------------------------
+    def _keep(self, store, ns, value):
+        """Lockstep: keep an input stamped ``ns`` in ``store`` (``odoms`` or ``inputs``); False
+        when that step is answered already (the cached answer goes out again instead: a re-sent
+        input never re-runs the loop)."""
+        if ns in self.done:
+            self.pub.publish(self.done[ns])
+            return False
+        store[ns] = value
+        if len(store) > BACKLOG:
+            store.pop(min(store))
+        return True
+
+    def _answer(self, stamp_ns, msg):
+        """Lockstep: ``msg`` answers step ``stamp_ns``: cache it for re-sends, forget the
+        odometry up to that step and the inputs before the one that stands at it (which may
+        stand for the next steps too)."""
+        remember(self.done, stamp_ns, msg, CACHE)
+        for k in [k for k in self.odoms if k <= stamp_ns]:
+            del self.odoms[k]
+        stood = max((k for k in self.inputs if k <= stamp_ns), default=None)
+        for k in [k for k in self.inputs if stood is not None and k < stood]:
+            del self.inputs[k]
 
     def _declare_extra(self):
         """Hook: node-specific parameters (declared before the unknown-override check)."""

@@ -148,8 +148,10 @@ def state_from_odometry_cdr(buf):
 
 
 # ----- reference -----------------------------------------------------------------------------
-def reference_cdr(ref, stamp_ns):
-    """MultiDOFJointTrajectory (one point, joints base_link + jerk_snap) of a core Reference."""
+def reference_cdr(ref, stamp_ns, hold_ns=0):
+    """MultiDOFJointTrajectory (one point, joints base_link + jerk_snap) of a core Reference;
+    time_from_start = ``hold_ns``, how long after its stamp the sample stands (until the next
+    one; 0 = unknown)."""
     p, v, a, j, s = ref.position, ref.velocity, ref.acceleration, ref.jerk, ref.snap
     qz, qw = math.sin(0.5 * ref.yaw), math.cos(0.5 * ref.yaw)
     return cdr.encode_multidof(
@@ -159,16 +161,23 @@ def reference_cdr(ref, stamp_ns):
         ((float(v[0]), float(v[1]), float(v[2]), 0.0, 0.0, float(ref.yaw_rate)),
          (float(j[0]), float(j[1]), float(j[2]), 0.0, 0.0, 0.0)),
         ((float(a[0]), float(a[1]), float(a[2]), 0.0, 0.0, float(ref.yaw_acc)),
-         (float(s[0]), float(s[1]), float(s[2]), 0.0, 0.0, 0.0)))
+         (float(s[0]), float(s[1]), float(s[2]), 0.0, 0.0, 0.0)), time_from_start_ns=hold_ns)
 
 
 def reference_from_cdr(buf):
     """(stamp ns, core Reference) from the first point (jerk/snap from joint ``jerk_snap`` if
     present); Reference None if malformed (no point/transform), non-finite or q is zero."""
+    stamp, held = reference_held_from_cdr(buf)
+    return stamp, None if held is None else held[0]
+
+
+def reference_held_from_cdr(buf):
+    """(stamp ns, (core Reference, hold ns = time_from_start)) as :func:`reference_from_cdr`;
+    the value is None where that Reference is."""
     stamp, _frame, names, point = cdr.decode_multidof(buf)
     if point is None or not point[0]:
         return stamp, None
-    transforms, vels, accs, _time_from_start = point
+    transforms, vels, accs, hold_ns = point
     tf = transforms[0]
     vel = vels[0] if vels else (0.0,) * 6
     acc = accs[0] if accs else (0.0,) * 6
@@ -182,9 +191,9 @@ def reference_from_cdr(buf):
     q = tf[3:]
     if math.sqrt(sum(c * c for c in q)) < 1e-9:
         return stamp, None
-    return stamp, Reference(np.array(tf[:3]), np.array(vel[:3]), np.array(acc[:3]),
-                            np.array(jerk[:3]), np.array(snap[:3]), quaternion_yaw(q),
-                            vel[5], acc[5])
+    return stamp, (Reference(np.array(tf[:3]), np.array(vel[:3]), np.array(acc[:3]),
+                             np.array(jerk[:3]), np.array(snap[:3]), quaternion_yaw(q),
+                             vel[5], acc[5]), hold_ns)
 
 
 # ----- attitude setpoint -------------------------------------------------------------------

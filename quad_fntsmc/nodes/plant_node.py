@@ -49,6 +49,10 @@ class PlantNode(Node):
             raise ConfigError(msg)
         self.publish_clock = declare(self, 'publish_clock', True, 'publish /clock (one plant per '
                                      'graph; required in lockstep)', read_only=True)
+        clock_rate = declare(self, 'clock_rate_hz', 0.0, '/clock rate [Hz of sim time]: '
+                             'published at the first step on or after each 1/clock_rate_hz '
+                             '(as gazebo_ros publish_rate); 0 = every step', 0.0, 5000.0,
+                             read_only=True)
         self.duration_s = declare(self, 'duration_s', float(sc.duration) if sc else 0.0,
                                   'stop after this sim time [s] (0 = run forever)', 0.0, 1e7,
                                   read_only=True)
@@ -66,6 +70,8 @@ class PlantNode(Node):
         self.backend = make_backend(backend, self, scenario, physics)
         warn_unknown_overrides(self)
         self.dt_ns = int(round(1e9 / self.control_rate_hz))
+        self.clock_period_ns = int(round(1e9 / clock_rate)) if clock_rate > 0 else 0
+        self.clock_due_ns = self.clock_tick_ns = None
         self.n_total = int(round(self.duration_s * self.control_rate_hz)) if self.duration_s else 0
         self.k = 0
         self.state = 'WAITING'
@@ -175,20 +181,33 @@ class PlantNode(Node):
         self.step_msgs = (ns, odom)
         self._send()
 
-    def _send(self):
+    def _send(self, resend=False):
         # the controllers' input first: it starts the next step; the rest is built after it
         # (ground truth only for a subscriber; a re-send is always of the current, unchanged step)
         ns, odom = self.step_msgs
         self.odom_pub.publish(odom)
-        if self.clock_pub is not None:
-            self.clock_pub.publish(cdr.encode_clock(ns))
+        clock_ns = None if self.clock_pub is None else self._clock_stamp(ns, resend)
+        if clock_ns is not None:
+            self.clock_pub.publish(cdr.encode_clock(clock_ns))
         if self.truth_pub.get_subscription_count():
             self.truth_pub.publish(self.truth_writer(self.backend.truth_array(), ns))
+
+    def _clock_stamp(self, ns, resend):
+        """The /clock stamp that goes out with step ``ns``, or None: every step, else the first
+        one on or after each ``clock_rate_hz`` period; a re-sent step repeats the last tick (the
+        trajectory answers a repeated tick by re-sending its references)."""
+        if not self.clock_period_ns:
+            return ns
+        if self.clock_due_ns is None or ns >= self.clock_due_ns or ns < self.clock_tick_ns:
+            self.clock_tick_ns = ns     # the first step, a due one, or time went back
+            self.clock_due_ns = ns - ns % self.clock_period_ns + self.clock_period_ns
+            return ns
+        return self.clock_tick_ns if resend else None
 
     def _check_resend(self):
         if self.k == 0 and self.wrench_ns == 0 and self.state == 'WAITING' and \
                 not self._holding():
-            self._send()            # step 0 once more, for the subscriber that just matched
+            self._send(resend=True)  # step 0 once more, for the subscriber that just matched
             self._advance()
             if self.state != 'FINISHED':
                 self._publish_step()
@@ -197,7 +216,7 @@ class PlantNode(Node):
                 time.monotonic() - self.progress_wall > self.resend_s:
             self.resends += 1
             self.progress_wall = time.monotonic()
-            self._send()
+            self._send(resend=True)
 
     def _publish_diagnostics(self):
         wall = time.monotonic() - self.wall0

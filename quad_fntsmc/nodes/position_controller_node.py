@@ -1,10 +1,11 @@
 """position_controller node: reference + odometry in, attitude + thrust setpoint out.
 
 Thin wrapper of ``core.controllers.make_position_controller`` (docs/interfaces.md). Real time: a
-timer at ``rate_hz`` runs the loop on the latest inputs. Lockstep: the loop runs when ``odom`` and
-``reference`` with the same stamp t_k are both in and its period is due; the setpoint stamped t_k
-carries in ``time_from_start`` how long it stands (until the next due step), so the attitude loop
-goes on without waiting for this node in between. Failsafes: HOLD, BLIND_HOLD -> BLIND_LAND.
+timer at ``rate_hz`` runs the loop on the latest inputs. Lockstep: the loop runs when its period
+is due and ``odom`` t_k and the ``reference`` that stands at t_k (stamped t_k, or earlier and held
+past t_k by its ``time_from_start``) are both in; the setpoint stamped t_k carries in
+``time_from_start`` how long it stands (until the next due step), so the attitude loop goes on
+without waiting for this node in between. Failsafes: HOLD, BLIND_HOLD -> BLIND_LAND.
 """
 
 
@@ -13,12 +14,9 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from quad_fntsmc.core.controllers import make_position_controller
 from quad_fntsmc.core.types import Reference
 from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D
-from quad_fntsmc.nodes.common import decode_input, remember, run
-from quad_fntsmc.nodes.controller_node import CACHE, ControllerNode
+from quad_fntsmc.nodes.common import DUE_TOLERANCE_NS, decode_input, run, standing
+from quad_fntsmc.nodes.controller_node import ControllerNode
 from quad_fntsmc.nodes.failsafe import PositionMode as M, level_setpoint
-
-DUE_TOLERANCE_NS = 1000
-"""Lockstep: a step within this of the next due time is due (float periods)."""
 
 
 class PositionControllerNode(ControllerNode):
@@ -84,29 +82,27 @@ class PositionControllerNode(ControllerNode):
     def _on_input(self, buf):
         if self._skip(buf, self.input_wd):
             return
-        stamp, ref = decode_input(self, C.reference_from_cdr, buf)
-        if ref is None:
+        stamp, held = decode_input(self, C.reference_held_from_cdr, buf)
+        if held is None:
             return
-        self.ref = ref
+        self.ref = held[0]
         self.input_wd.feed(self.clock.now())
         if self.lockstep:
-            self._lockstep(self.inputs, stamp, ref)
+            self._lockstep(self.inputs, stamp, held)
 
     def _lockstep(self, store, ns, value):
-        if ns in self.done:
-            self.pub.publish(self.done[ns])
+        if not self._keep(store, ns, value):
             return
-        store[ns] = value
-        for d in (self.odoms, self.inputs):
-            while len(d) > CACHE:
-                d.pop(min(d))
-        if ns in self.odoms and ns in self.inputs:
-            if self.next_due_ns is not None and ns < self.next_due_ns - DUE_TOLERANCE_NS:
-                return  # not due: the last setpoint stands until next_due_ns (time_from_start)
-            self.next_due_ns = (ns if self.next_due_ns is None else self.next_due_ns) + \
+        for t in sorted(self.odoms):
+            if self.next_due_ns is not None and t < self.next_due_ns - DUE_TOLERANCE_NS:
+                continue    # not due: the last setpoint stands until next_due_ns
+            ref = standing(self.inputs, t)
+            if ref is None:
+                return      # wait for the reference that stands at t
+            self.next_due_ns = (t if self.next_due_ns is None else self.next_due_ns) + \
                 self.period_ns
-            self._step(ns * 1e-9, ns, self.odoms[ns], self.inputs[ns],
-                       hold_ns=self.next_due_ns - DUE_TOLERANCE_NS - ns)
+            self._step(t * 1e-9, t, self.odoms[t], ref,
+                       hold_ns=self.next_due_ns - DUE_TOLERANCE_NS - t)
 
     def _on_timer(self):
         ns = self.get_clock().now().nanoseconds
@@ -150,7 +146,7 @@ class PositionControllerNode(ControllerNode):
         msg = C.setpoint_cdr(sp, stamp_ns, self.period_ns if hold_ns is None else hold_ns)
         self.pub.publish(msg)
         if self.lockstep:
-            remember(self.done, stamp_ns, msg, CACHE)
+            self._answer(stamp_ns, msg)
         self.side.publish(info, stamp_ns)
 
 

@@ -22,9 +22,15 @@ def stream_publisher():
 
 
 def stream_subscriber(lockstep):
-    """Subscriber side of a stream: RELIABLE in lockstep, BEST_EFFORT (sensor-data-like) else."""
-    rel = ReliabilityPolicy.RELIABLE if lockstep else ReliabilityPolicy.BEST_EFFORT
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH, reliability=rel,
+    """Subscriber side of a stream: BEST_EFFORT (sensor-data-like), KEEP_LAST 5 in real time;
+    RELIABLE, KEEP_LAST 50 in lockstep, where no step may be lost and the trajectory sends its
+    references ahead in bursts (a shallow reader history drops the older ones of a burst)."""
+    if lockstep:
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PUBLISHER_DEPTH,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
+                      reliability=ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.VOLATILE)
 
 

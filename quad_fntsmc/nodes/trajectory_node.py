@@ -61,9 +61,11 @@ class TrajectoryNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__('trajectory', **node_kwargs)
         self.lockstep, scenario = declare_common(self)
-        self.rate_hz = declare(self, 'rate_hz', 100.0, 'reference publish rate in real-time mode '
-                               '[Hz] (lockstep: one sample per /clock tick)', 1.0, 2000.0,
-                               read_only=True)
+        self.rate_hz = declare(self, 'rate_hz', scenario.position_rate_hz if scenario else 100.0,
+                               'reference rate [Hz], that of the position loop (lockstep: one '
+                               'sample per period of sim time, on the /clock tick grid)', 1.0,
+                               2000.0, read_only=True)
+        self.period_ns = int(round(1e9 / self.rate_hz))
         self.goal_speed = declare(self, 'goal.max_speed', 1.0, 'peak speed of goal_pose transfers'
                                   ' and parameter-change transfers [m/s]', 0.01, 20.0)
         self.goal_yaw_rate = declare(self, 'goal.max_yaw_rate', 1.0, 'peak yaw rate of transfers'
@@ -71,8 +73,9 @@ class TrajectoryNode(Node):
         self.path_speed = declare(self, 'path.speed', 1.0, 'mean speed along a waypoints path'
                                   ' [m/s] (time allocation)', 0.01, 20.0)
         self.lookahead = declare(self, 'lockstep_lookahead_steps', 4, 'lockstep: publish the '
-                                 'reference this many steps ahead of /clock (off the critical '
-                                 'path of a step; 0 = on each tick)', 0, 100, read_only=True)
+                                 'references up to this many /clock tick spacings past each tick '
+                                 '(off the critical path of a step; 0 = at the tick, which needs '
+                                 '/clock on every step)', 0, 100, read_only=True)
         self._pending = None
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
@@ -82,7 +85,9 @@ class TrajectoryNode(Node):
         self.t0 = None
         self.t_last_ns = None
         self.tick_ns = None          # lockstep: the last /clock stamp [ns]
-        self.grid_ns = None          # lockstep: the step period seen on /clock [ns]
+        self.spacing_ns = None       # lockstep: the smallest /clock tick spacing seen [ns]
+        self.next_ns = None          # lockstep: the stamp of the next reference [ns]
+        self.sent = {}               # lockstep: the last references sent {stamp: CDR bytes}
         self.current = None
         self.dropped = 0
         self.rate = RateMeter()
@@ -237,30 +242,49 @@ class TrajectoryNode(Node):
         except cdr.CdrError:
             self.dropped += 1
             return
-        # the step grid is the spacing of the plant's ticks (k * dt_ns, exact integers; the
-        # smallest one seen, so a tick lost on the way does not widen it): publish every grid
-        # stamp not out yet, up to lookahead steps past this tick, so that the reference of a
-        # step is waiting at the position controller before its odometry
+        # one reference per period (1/rate_hz) from the first tick, each standing one period,
+        # published up to `lookahead` tick spacings past this tick: a step's reference waits
+        # at the position controller before its odometry arrives (the plant publishes odometry
+        # before /clock, and /clock perhaps not on every step: plant clock_rate_hz). The
+        # spacing is the smallest seen (a lost tick does not widen it); before the second tick
+        # it is taken as one reference period
         prev, self.tick_ns = self.tick_ns, t_ns
         if prev is not None and 0 < t_ns - prev <= 10 ** 9:
-            self.grid_ns = t_ns - prev if self.grid_ns is None else min(self.grid_ns, t_ns - prev)
-        if self.t_last_ns is None or self.grid_ns is None or t_ns > self.t_last_ns + self.grid_ns:
-            self._publish(t_ns)       # the first ticks, or a jump: restart the grid here
-            return
+            self.spacing_ns = min(self.spacing_ns or t_ns - prev, t_ns - prev)
+        span = self.lookahead * (self.spacing_ns or self.period_ns)
         if prev is not None and t_ns <= prev:
-            # a repeated tick (the plant re-sends a step nobody answered): that step's
-            # reference once more, in case it was the one lost
-            self.pub.publish(C.reference_cdr(Reference.from_array(self.source.sample(t_ns * 1e-9)),
-                                             t_ns))
-            return
-        for stamp in range(self.t_last_ns + self.grid_ns, t_ns + self.lookahead * self.grid_ns + 1,
-                           self.grid_ns):
-            self._publish(stamp)
+            # a repeated tick: the plant re-sends a step nobody answered. The references from
+            # the one that stands at it on go out once more (one of them may have been lost),
+            # and one span more of them (the stalled step may lie past the last one)
+            stood = [k for k in self.sent if k <= t_ns]
+            if stood:
+                for k in sorted(k for k in self.sent if k >= max(stood)):
+                    self.pub.publish(self.sent[k])
+                self._publish_until(self.next_ns - self.period_ns + max(span, self.period_ns))
+                return
+        if self.next_ns is None or (prev is not None and t_ns <= prev) or \
+                t_ns > self.next_ns + span:
+            self.next_ns = t_ns   # the first tick, a jump or a restart: the grid starts here
+            self.sent.clear()
+        self._publish_until(t_ns + span)
+        stood = max((k for k in self.sent if k <= t_ns), default=t_ns)
+        for k in [k for k in self.sent if k < stood]:
+            del self.sent[k]      # kept: the one that stands at this tick and the ones ahead
+
+    def _publish_until(self, horizon_ns):
+        """Lockstep: publish the references due up to ``horizon_ns``, each standing a period."""
+        while self.next_ns <= horizon_ns:
+            msg = self._publish(self.next_ns, self.period_ns)
+            if msg is not None:
+                self.sent[self.next_ns] = msg
+            self.next_ns += self.period_ns
 
     def _on_timer(self):
-        self._publish(self.get_clock().now().nanoseconds)
+        self._publish(self.get_clock().now().nanoseconds, self.period_ns)
 
-    def _publish(self, t_ns):
+    def _publish(self, t_ns, hold_ns):
+        """Publish the sample at ``t_ns`` standing ``hold_ns``; returns the CDR bytes (None:
+        not finite, dropped)."""
         t = t_ns * 1e-9
         if self.source is None:
             self.t0 = t
@@ -269,10 +293,12 @@ class TrajectoryNode(Node):
         r = self.source.sample(t) if t_ns != self.t_last_ns else self.current
         if not C.finite(r):
             self.dropped += 1
-            return
+            return None
         self.current, self.t_last_ns = r, t_ns
         self.rate.tick(t)
-        self.pub.publish(C.reference_cdr(Reference.from_array(r), t_ns))
+        msg = C.reference_cdr(Reference.from_array(r), t_ns, hold_ns)
+        self.pub.publish(msg)
+        return msg
 
     def _publish_diagnostics(self):
         # lockstep: time is the plant's /clock ticks, whether or not use_sim_time is set

@@ -9,7 +9,8 @@ from conftest import write_params
 
 from quad_fntsmc.core import sim
 from quad_fntsmc.core.scenarios import get_scenario
-from quad_fntsmc.nodes.conversions import reference_from_cdr, state_from_odometry_cdr
+from quad_fntsmc.nodes.conversions import reference_held_from_cdr, state_from_odometry_cdr
+from quad_fntsmc.recording import held_reference
 
 NODES = ('trajectory_node', 'position_controller_node', 'attitude_controller_node')
 
@@ -28,6 +29,9 @@ LOCKSTEP = """
 /**/position_controller:
   ros__parameters:
     rate_hz: {position_rate_hz}
+/**/trajectory:
+  ros__parameters:
+    rate_hz: {position_rate_hz}   # one reference per position period
 """
 
 
@@ -55,14 +59,23 @@ def test_lockstep_graph_matches_offline_simulator(launch, probe, tmp_path, scena
     plant = launch('plant_node', ns, (CONFIG, params))
     assert plant.wait(180.0) == 0, plant.output()[-3000:]
     n_steps = int(round(duration_s * sc.control_rate_hz))
-    assert probe.wait_for(lambda: len(probe.get(f'{ns}/reference')) >= 0.95 * n_steps, 10.0), \
+    n_refs = int(round(duration_s * sc.position_rate_hz))   # one per position period
+    assert probe.wait_for(lambda: len(probe.get(f'{ns}/reference')) >= 0.95 * n_refs, 10.0), \
         (len(probe.get(f'{ns}/reference')), len(probe.get(f'{ns}/ground_truth/odom')))
 
     truth = {stamp: state.position for stamp, state in
              map(state_from_odometry_cdr, probe.get(f'{ns}/ground_truth/odom'))}
-    refs = dict(map(reference_from_cdr, probe.get(f'{ns}/reference')))
-    keys = sorted(k for k in truth if k in refs and k >= 5_000_000_000)
-    err = [np.linalg.norm(truth[k] - refs[k].position) for k in keys]
+    held = dict(map(reference_held_from_cdr, probe.get(f'{ns}/reference')))
+    assert sorted(held)[:n_refs] == [round(k * 1e9 / sc.position_rate_hz) for k in range(n_refs)]
+    # the reference between its samples: carried forward by its derivatives (as the launcher's
+    # figures), the trajectory at every step as the offline simulator has it
+    t_ref = np.array(sorted(held)) * 1e-9
+    ref = {name: np.array([getattr(held[k][0], name) for k in sorted(held)])
+           for name in ('position', 'velocity', 'acceleration', 'jerk', 'snap')}
+    ref['hold'] = np.array([held[k][1] for k in sorted(held)]) * 1e-9
+    keys = sorted(k for k in truth if k >= 5_000_000_000)
+    ref_pos = held_reference(t_ref, ref, np.array(keys) * 1e-9)
+    err = np.linalg.norm(np.array([truth[k] for k in keys]) - ref_pos, axis=1)
     rmse_graph = float(np.sqrt(np.mean(np.square(err))))
 
     offline = sim.run(sc, 'fntsmc_rbfnn')
