@@ -390,7 +390,7 @@ class Plant:
         """Apply thrust [N] and torque [N m] (body FLU) for ``duration`` [s]; returns sat bits."""
         thrust = float(thrust)
         torque = np.asarray(torque, dtype=np.float64)
-        if not (math.isfinite(thrust) and np.all(np.isfinite(torque))):
+        if not math.isfinite(thrust + sum(torque.tolist())):    # any NaN / inf (one float sum)
             msg = 'Plant.step: thrust and torque must be finite'
             raise ConfigError(msg)
         n = max(int(round(duration / self.dt)), 1)

@@ -8,6 +8,7 @@ import threading
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from std_msgs.msg import Float64
 
@@ -53,6 +54,28 @@ def decode_input(node, parse, buf):
     return stamp, value
 
 
+class Audience:
+    """A publisher's matched-subscriber count, kept by its ``matched`` QoS event, so a hot path
+    reads an attribute instead of asking DDS (``get_subscription_count``) on every message."""
+
+    def __init__(self):
+        self.count = 0
+
+    def __call__(self, status):
+        self.count = status.current_count
+
+
+def audience_publisher(node, msg_type, topic, qos_profile):
+    """(publisher, Audience) of a stream sent only while subscribed. It has the ``matched``
+    event handler instead of rclpy's two default ones (incompatible QoS / type: the
+    subscriber reports those on its side), one waitable per executor iteration instead of two."""
+    audience = Audience()
+    pub = node.create_publisher(msg_type, topic, qos_profile,
+                                event_callbacks=PublisherEventCallbacks(
+                                    matched=audience, use_default_callbacks=False))
+    return pub, audience
+
+
 class SideStreams:
     """A controller's side streams: ``~/rbfnn/estimate`` and ``~/sliding_surface``
     (Vector3Stamped in ``frame``), ``~/rbfnn/weight_norm`` (Float64); each is built and sent only
@@ -60,22 +83,25 @@ class SideStreams:
 
     def __init__(self, node, frame):
         self.frame = frame
-        self.estimate = node.create_publisher(Vector3Stamped, '~/rbfnn/estimate',
-                                              qos.stream_publisher())
-        self.surface = node.create_publisher(Vector3Stamped, '~/sliding_surface',
-                                             qos.stream_publisher())
-        self.weight_norm = node.create_publisher(Float64, '~/rbfnn/weight_norm',
-                                                 qos.stream_publisher())
+        self.estimate, self.estimate_audience = audience_publisher(
+            node, Vector3Stamped, '~/rbfnn/estimate', qos.stream_publisher())
+        self.surface, self.surface_audience = audience_publisher(
+            node, Vector3Stamped, '~/sliding_surface', qos.stream_publisher())
+        self.weight_norm, self.weight_norm_audience = audience_publisher(
+            node, Float64, '~/rbfnn/weight_norm', qos.stream_publisher())
 
     def publish(self, out, stamp_ns):
         """``out``: a core output with ``fhat``, ``s``, ``weight_norm`` (None: nothing to send)."""
-        if out is None or not C.finite(out.fhat, out.s, out.weight_norm):
+        if out is None or not (self.estimate_audience.count or self.surface_audience.count or
+                               self.weight_norm_audience.count):
             return
-        if self.estimate.get_subscription_count():
+        if not C.finite(out.fhat, out.s, out.weight_norm):
+            return
+        if self.estimate_audience.count:
             self.estimate.publish(C.vector3_cdr(out.fhat, stamp_ns, self.frame))
-        if self.surface.get_subscription_count():
+        if self.surface_audience.count:
             self.surface.publish(C.vector3_cdr(out.s, stamp_ns, self.frame))
-        if self.weight_norm.get_subscription_count():
+        if self.weight_norm_audience.count:
             self.weight_norm.publish(C.float64_cdr(out.weight_norm))
 
 

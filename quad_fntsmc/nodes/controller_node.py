@@ -66,8 +66,7 @@ class ControllerNode(Node):
         self.odoms, self.inputs, self.done = {}, {}, {}
         self.pub = self.create_publisher(*self.OUTPUT, qos.stream_publisher())
         self.side = SideStreams(self, self.FRAME)
-        self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
-                                              qos.diagnostics_publisher())
+        self.diag_pub = D.publisher(self)
         sub_qos = qos.stream_subscriber(self.lockstep)
         self.create_subscription(Odometry, 'odom', self._on_odom, sub_qos, raw=True)
         self.create_subscription(MultiDOFJointTrajectory, input_topic, self._on_input, sub_qos,

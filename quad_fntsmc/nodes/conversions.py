@@ -68,8 +68,18 @@ def _arr4(q):
 
 
 def finite(*arrays):
-    """True when every value of every argument is finite."""
-    return all(bool(np.all(np.isfinite(np.asarray(a, dtype=np.float64)))) for a in arrays)
+    """True when every value of every argument (scalars, arrays, nested sequences) is finite.
+
+    One float sum per argument (a NaN or inf anywhere makes it non-finite): a few hundred ns for
+    the small vectors of the hot paths, against microseconds for ``np.isfinite(a).all()``.
+    Values so large that their sum overflows (beyond ~1e307) count as not finite too."""
+    for a in arrays:
+        if isinstance(a, float):
+            if not math.isfinite(a):
+                return False
+        elif not math.isfinite(sum(np.ravel(np.asarray(a, dtype=np.float64)).tolist())):
+            return False
+    return True
 
 
 # ----- odometry ------------------------------------------------------------------------------
@@ -122,7 +132,8 @@ class OdometryWriter:
 
 
 def _all_finite(values):
-    return all(math.isfinite(v) for v in values)
+    """Finite floats (as :func:`finite`, one sum)."""
+    return math.isfinite(sum(values))
 
 
 def state_from_odometry_cdr(buf):

@@ -1,8 +1,20 @@
 """diagnostic_msgs/DiagnosticArray for the nodes (one status per node, name = node FQN)."""
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.event_handler import PublisherEventCallbacks
+
+from quad_fntsmc.nodes import qos
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+
+def publisher(node):
+    """The node's ``diagnostics`` publisher, without rclpy's default QoS-event handlers (each
+    handler costs every executor iteration of the hot loop; a subscriber with an incompatible QoS
+    reports it on its own side)."""
+    return node.create_publisher(DiagnosticArray, 'diagnostics', qos.diagnostics_publisher(),
+                                 event_callbacks=PublisherEventCallbacks(
+                                     use_default_callbacks=False))
 
 
 def diagnostic_array(node, level, message, values, stamp=None):

@@ -7,7 +7,6 @@ first command arrives. Lockstep: step k is published, the plant waits for ``wren
 t_k, integrates one control period and publishes step k + 1 (docs/interfaces.md, lockstep).
 """
 
-import math
 import time
 
 from geometry_msgs.msg import WrenchStamped
@@ -16,7 +15,8 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D, qos
-from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, declare_common, run, wall_timer
+from quad_fntsmc.nodes.common import (DIAGNOSTICS_PERIOD_S, audience_publisher, declare_common,
+                                      run, wall_timer)
 from quad_fntsmc.nodes.params import declare, warn_unknown_overrides
 from quad_fntsmc.nodes.sim_backend import BACKENDS, make_backend
 from quad_fntsmc.errors import ConfigError
@@ -90,10 +90,9 @@ class PlantNode(Node):
         self.clock_pub = self.create_publisher(Clock, '/clock', qos.clock_publisher()) \
             if self.publish_clock else None
         self.odom_pub = self.create_publisher(Odometry, 'odom', qos.stream_publisher())
-        self.truth_pub = self.create_publisher(Odometry, 'ground_truth/odom',
-                                               qos.stream_publisher())
-        self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
-                                              qos.diagnostics_publisher())
+        self.truth_pub, self.truth_audience = audience_publisher(
+            self, Odometry, 'ground_truth/odom', qos.stream_publisher())
+        self.diag_pub = D.publisher(self)
         self.create_subscription(WrenchStamped, 'wrench_cmd', self._on_wrench,
                                  qos.stream_subscriber(self.lockstep), raw=True)
         if self.lockstep:
@@ -132,7 +131,7 @@ class PlantNode(Node):
         AUDIENCE_SETTLE_S more: the writer sees a reader before the reader has matched it."""
         if self.k != 0 or self.wait_subscribers == 0:
             return False
-        if self.truth_pub.get_subscription_count() < self.wait_subscribers:
+        if self.truth_audience.count < self.wait_subscribers:
             self.audience_since = None
             return True
         if self.audience_since is None:
@@ -174,7 +173,7 @@ class PlantNode(Node):
     def _publish_step(self):
         ns = self._stamp_ns()
         odom = self.odom_writer(self.backend.measure_array(), ns)
-        if odom is None or not math.isfinite(float(self.backend.truth_array()[:13].sum())):
+        if odom is None or not C.finite(self.backend.truth_array()):
             self.get_logger().error('plant state is not finite: stopping', throttle_duration_sec=2.0)
             self.state = 'FINISHED'
             return
@@ -189,7 +188,7 @@ class PlantNode(Node):
         clock_ns = None if self.clock_pub is None else self._clock_stamp(ns, resend)
         if clock_ns is not None:
             self.clock_pub.publish(cdr.encode_clock(clock_ns))
-        if self.truth_pub.get_subscription_count():
+        if self.truth_audience.count:
             self.truth_pub.publish(self.truth_writer(self.backend.truth_array(), ns))
 
     def _clock_stamp(self, ns, resend):

@@ -93,8 +93,7 @@ class TrajectoryNode(Node):
         self.rate = RateMeter()
         self.pub = self.create_publisher(MultiDOFJointTrajectory, 'reference',
                                          qos.stream_publisher())
-        self.diag_pub = self.create_publisher(D.DiagnosticArray, 'diagnostics',
-                                              qos.diagnostics_publisher())
+        self.diag_pub = D.publisher(self)
         self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, qos.command_subscriber())
         self.create_subscription(Path, 'waypoints', self._on_path, qos.command_subscriber())
         if self.lockstep:

@@ -118,3 +118,16 @@ def test_non_finite_inputs_are_rejected():
     w.wrench.torque.z = float('nan')
     assert C.wrench_from_cdr(serialize_message(w))[1] is None
     assert C.setpoint_from_cdr(C.setpoint_cdr(AttitudeSetpoint(-1.0), 0))[1] is None  # thrust < 0
+
+
+def test_finite_rejects_any_nan_or_inf():
+    good = (1.0, np.array([1.0, -2.0, 3.0]), [[0.5, 0.25], [1e6, -1e6]], np.zeros((2, 3)))
+    assert C.finite(*good)
+    for bad in (math.nan, math.inf, -math.inf):
+        assert not C.finite(bad)
+        for i in range(3):
+            v = np.array([1.0, 2.0, 3.0])
+            v[i] = bad
+            assert not C.finite(*good, v)
+        assert not C.finite([[0.0, bad]])
+    assert not C.finite(np.array([math.inf, -math.inf]))     # inf - inf: NaN, still caught
