@@ -123,3 +123,27 @@ def test_parameter_service_refuses_and_applies(pair):
     assert lean.get_parameter('gain').value == 1.0
     assert set_gain(3.5).successful
     assert lean.get_parameter('gain').value == 3.5
+
+
+def test_qos_events_reach_their_callbacks(pair):
+    """QoS events (the executor adds rclpy's EventHandlers' raw handles itself): a publisher's
+    ``matched`` count follows a subscriber coming and going, and a reliable subscription
+    reports the best-effort publisher it cannot match."""
+    from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    lean, other, tag = pair
+    matched, incompatible = [], []
+    lean.create_publisher(Float64, f'out_{tag}', 10, event_callbacks=PublisherEventCallbacks(
+        matched=lambda st: matched.append(st.current_count), use_default_callbacks=False))
+    sub = other.create_subscription(Float64, f'out_{tag}', lambda _m: None, 10)
+    assert _wait(lambda: matched == [1]), matched
+    other.destroy_subscription(sub)
+    assert _wait(lambda: matched == [1, 0]), matched
+    lean.create_subscription(
+        Float64, f'be_{tag}', lambda _m: None,
+        QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE),
+        event_callbacks=SubscriptionEventCallbacks(
+            incompatible_qos=lambda st: incompatible.append(st.total_count)))
+    other.create_publisher(Float64, f'be_{tag}',
+                           QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
+    assert _wait(lambda: incompatible and incompatible[-1] >= 1), incompatible
