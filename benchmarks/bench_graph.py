@@ -48,6 +48,13 @@ def _isolate_domain():
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
+def _next_domain():
+    """A ROS domain of its own for the next graph: a lockstep graph started in the domain a
+    graph just left ran ~15 % slower here (Fast DDS state of the departed participants; see
+    docs/interfaces.md, Known limits), which would make the figures depend on the phase order."""
+    os.environ['ROS_DOMAIN_ID'] = str(int(os.environ['ROS_DOMAIN_ID']) % 101 + 1)
+
+
 class Probe:
     """Raw subscriptions recording (arrival ns, stamp ns) per topic; diagnostics decoded."""
 
@@ -282,10 +289,13 @@ def main(argv=None):
     if 'rt' not in args.skip:
         results['real_time'] = bench_real_time(args)
     if 'clock' not in args.skip:
+        _next_domain()
         results['lockstep_clock_probe'] = bench_lockstep_clock_only(args, args.position_rate_hz)
     if 'clock-scenario' not in args.skip:
+        _next_domain()
         results['lockstep_clock_probe_scenario_rates'] = bench_lockstep_clock_only(args)
     if 'launch' not in args.skip:
+        _next_domain()
         results['lockstep_launch'] = bench_lockstep_launch(args)
     if args.json:
         print(json.dumps(results, default=str))
