@@ -21,7 +21,6 @@ from quad_fntsmc.nodes.failsafe import ModeLog, RateMeter, StampClock, Watchdog,
 from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare_vehicle,
                                       warn_unknown_overrides)
 
-
 BACKLOG = 256
 """Lockstep: at most this many unanswered inputs of one kind are kept (the oldest goes first)."""
 

@@ -31,8 +31,8 @@ MAX_CATCH_UP = 10
 class PlantNode(Node):
     """Simulated (or, later, bridged) vehicle."""
 
-    def __init__(self):
-        super().__init__('plant')
+    def __init__(self, **node_kwargs):
+        super().__init__('plant', **node_kwargs)
         self.lockstep, scenario = declare_common(self)
         backend = declare(self, 'backend', 'sim', f'vehicle backend, one of {sorted(BACKENDS)}',
                           read_only=True)

@@ -63,7 +63,7 @@ class TrajectoryNode(Node):
         self.lockstep, scenario = declare_common(self)
         self.rate_hz = declare(self, 'rate_hz', scenario.position_rate_hz if scenario else 100.0,
                                'reference rate [Hz], that of the position loop (lockstep: one '
-                               'sample per period of sim time, on the /clock tick grid)', 1.0,
+                               'sample per period of sim time from the first /clock tick)', 1.0,
                                2000.0, read_only=True)
         self.period_ns = int(round(1e9 / self.rate_hz))
         self.goal_speed = declare(self, 'goal.max_speed', 1.0, 'peak speed of goal_pose transfers'
