@@ -49,9 +49,9 @@ def _isolate_domain():
 
 
 def _next_domain():
-    """A ROS domain of its own for the next graph: a lockstep graph started in the domain a
-    graph just left ran ~15 % slower here (Fast DDS state of the departed participants; see
-    docs/interfaces.md, Known limits), which would make the figures depend on the phase order."""
+    """A ROS domain of its own for the next graph: measured by a second probe context of this
+    process in the domain of the first, a lockstep graph ran ~15 % slower (docs/interfaces.md,
+    Known limits), which would make the figures depend on the phase order."""
     os.environ['ROS_DOMAIN_ID'] = str(int(os.environ['ROS_DOMAIN_ID']) % 101 + 1)
 
 
