@@ -104,13 +104,12 @@ class Probe:
         rclpy.try_shutdown(context=self.context)
 
 
-def _start_graph(cfg, position_rate_hz=None, plan=None):
+def _start_graph(cfg, position_rate_hz=None):
     launcher.warm_numba_cache(cfg)
     scratch = tempfile.mkdtemp(prefix='bench_graph_')
     overrides = launcher.write_overrides(cfg, scratch)
     children = [launcher.Child(name, launcher.node_command(cfg, name, module,
-                                                           overrides_file=overrides),
-                               cpus=(plan or {}).get(name))
+                                                           overrides_file=overrides))
                 for name, module in launcher.NODES]
     if position_rate_hz:
         extra = Path(scratch) / 'position_rate.yaml'
@@ -219,17 +218,15 @@ def bench_lockstep_clock_only(args, position_rate_hz=None):
     """Lockstep graph with a /clock-only probe: sim time per wall time (position loop and
     reference at ``position_rate_hz``; None: the scenario's)."""
     cfg = _config(args, lockstep=True, scenario=args.scenario)
-    plan = launcher.cpu_plan(cfg)     # as quad-fntsmc launch places them; the probe with the rest
-    with launcher.pinned(plan.get('')):
-        probe = Probe({'/clock': 'rosgraph_msgs/msg/Clock'})
-        group = _start_graph(cfg, position_rate_hz=position_rate_hz, plan=plan)
-        try:
-            _wait_running(probe, '/clock', group)
-            probe.clear()
-            probe.spin_for(args.lockstep_seconds)
-        finally:
-            group.stop()
-            probe.close()
+    probe = Probe({'/clock': 'rosgraph_msgs/msg/Clock'})
+    group = _start_graph(cfg, position_rate_hz=position_rate_hz)
+    try:
+        _wait_running(probe, '/clock', group)
+        probe.clear()
+        probe.spin_for(args.lockstep_seconds)
+    finally:
+        group.stop()
+        probe.close()
     s = probe.samples['/clock']
     wall = (s[-1][0] - s[0][0]) * 1e-9
     sim = (s[-1][1] - s[0][1]) * 1e-9
@@ -240,7 +237,6 @@ def bench_lockstep_launch(args):
     """A full ``quad-fntsmc launch --lockstep --json`` (monitor captures every stream)."""
     cmd = [sys.executable, '-m', 'quad_fntsmc.launcher', '--scenario', args.scenario,
            '--controller', args.controller, '--lockstep', '--json', '--quiet',
-           '--cpu-affinity', args.cpu_affinity,
            '--duration', str(args.lockstep_sim_seconds)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
                           env=launcher.child_env())
@@ -252,8 +248,7 @@ def bench_lockstep_launch(args):
 
 def _config(args, lockstep, scenario):
     ns = argparse.Namespace(params=args.params, namespace='/', scenario=scenario,
-                            controller=args.controller, duration=1e6, lockstep=lockstep,
-                            cpu_affinity=args.cpu_affinity)
+                            controller=args.controller, duration=1e6, lockstep=lockstep)
     return launcher.resolve_config(ns)
 
 
@@ -278,8 +273,6 @@ def main(argv=None):
     p.add_argument('--position-rate-hz', type=float, default=POSITION_HZ,
                    help='position loop (and reference) rate of the lockstep /clock-probe run '
                         'held to the target (default: the nodes\' default, 100 Hz)')
-    p.add_argument('--cpu-affinity', choices=('auto', 'off'), default='auto',
-                   help='lockstep process placement, as quad-fntsmc launch --cpu-affinity')
     p.add_argument('--skip', action='append', default=[],
                    choices=['rt', 'clock', 'clock-scenario', 'launch'])
     p.add_argument('--json', action='store_true')

@@ -68,64 +68,18 @@ _DIE_WITH_PARENT = (
     '    pass\n'
     'if os.getppid() != int(sys.argv[1]):\n'
     '    os._exit(1)\n'
-    'if sys.argv[2]:\n'
-    '    os.sched_setaffinity(0, {int(c) for c in sys.argv[2].split(",")})\n'
-    'os.execv(sys.argv[3], sys.argv[3:])\n')
+    'os.execv(sys.argv[2], sys.argv[2:])\n')
 """Tiny exec wrapper: ``PR_SET_PDEATHSIG`` (SIGKILL when the launcher dies, kept across exec),
-the CPU affinity (comma-separated CPUs, empty = unchanged; every thread the node starts inherits
-it), then exec the node in the same process. SIGKILL, not SIGTERM: this only fires when the launcher
+then exec the node in the same process. SIGKILL, not SIGTERM: this only fires when the launcher
 itself was killed outright, and a node that hangs on SIGTERM must not survive as an orphan.
 Used instead of ``preexec_fn``, which is unsafe in a process that already runs threads (the DDS
 threads of the monitor)."""
 
 
-def _wrapped(argv, cpus=None):
+def _wrapped(argv):
     if not sys.platform.startswith('linux'):
         return list(argv)
-    return [sys.executable, '-S', '-c', _DIE_WITH_PARENT, str(os.getpid()),
-            ','.join(str(c) for c in sorted(cpus or ())), *argv]
-
-
-CHAIN_NODES = ('plant', 'attitude_controller', 'position_controller')
-"""Lockstep: the nodes on a step's serial path (odom -> [position ->] attitude -> plant)."""
-
-
-def cpu_plan(cfg, available=None):
-    """Lockstep CPU placement: {node name: CPU set}, and key ``''`` for the launcher's own
-    monitor. One step is a serial chain (one process of it runs at a time), so its nodes share
-    one CPU, where each hand-over is a same-CPU wake-up (a few us; across CPUs a wake-up of an
-    idle virtual CPU costs tens of us: ``benchmarks/bench_wakeup.py``); the trajectory (ahead of
-    the steps) and the monitor take the other CPUs. Empty (nothing pinned) in real time, with
-    ``cfg.cpu_affinity == 'off'``, or with fewer than 2 usable CPUs. ``available``: the usable
-    CPUs (default: this process's affinity)."""
-    if not cfg.lockstep or cfg.cpu_affinity == 'off':
-        return {}
-    if available is None:
-        if not hasattr(os, 'sched_getaffinity'):
-            return {}
-        available = os.sched_getaffinity(0)
-    cpus = sorted(available)
-    if len(cpus) < 2:
-        return {}
-    chain, rest = frozenset(cpus[-1:]), frozenset(cpus[:-1])
-    plan = {name: chain if name in CHAIN_NODES else rest for name, _module in NODES}
-    plan[''] = rest
-    return plan
-
-
-@contextlib.contextmanager
-def pinned(cpus):
-    """Run the calling thread (and the threads it starts meanwhile) on ``cpus`` (None or
-    empty: unchanged); the previous affinity is restored at exit."""
-    if not cpus or not hasattr(os, 'sched_setaffinity'):
-        yield
-        return
-    before = os.sched_getaffinity(0)
-    os.sched_setaffinity(0, cpus)
-    try:
-        yield
-    finally:
-        os.sched_setaffinity(0, before)
+    return [sys.executable, '-S', '-c', _DIE_WITH_PARENT, str(os.getpid()), *argv]
 
 
 @dataclass
@@ -135,7 +89,6 @@ class Child:
     name: str
     argv: Sequence[str]
     popen: Optional[subprocess.Popen] = None
-    cpus: Optional[frozenset] = None    # CPU affinity (None: inherited)
     tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=TAIL_LINES))
     reader: Optional[threading.Thread] = None
 
@@ -194,7 +147,7 @@ class ProcessGroup:
             if child.popen is not None or (names is not None and child.name not in names):
                 continue
             child.popen = subprocess.Popen(
-                _wrapped(child.argv, child.cpus), env=self.env, stdin=subprocess.DEVNULL,
+                _wrapped(child.argv), env=self.env, stdin=subprocess.DEVNULL,
                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, process_group=0)
             child.reader = threading.Thread(target=_pump, args=(child, self.echo),
                                             name=f'pump-{child.name}', daemon=True)
@@ -266,7 +219,6 @@ class RunConfig:
     vehicle: object  # core.vehicle.VehicleParams of the plant (mixer saturation figure)
     trajectory_kind: Optional[str] = None  # the scenario's (overrides a kind in the params file)
     control_rate_hz: float = 500.0  # plant steps per sim second (lockstep completeness check)
-    cpu_affinity: str = 'auto'  # 'auto': lockstep pins the step chain (cpu_plan); 'off'
 
 
 def normalize_namespace(ns):
@@ -337,8 +289,7 @@ def resolve_config(args):
         vehicle=scenario.vehicle if scenario else VehicleParams(),
         trajectory_kind=scenario.trajectory_kind if scenario else None,
         control_rate_hz=float(scenario.control_rate_hz if scenario else _node_section(
-            data, 'plant').get('control_rate_hz', 500.0)),
-        cpu_affinity=getattr(args, 'cpu_affinity', 'auto'))
+            data, 'plant').get('control_rate_hz', 500.0)))
 
 
 def _fmt(value):
@@ -537,9 +488,6 @@ def build_parser():
                    help='wall time allowed without sim-time progress [s]')
     p.add_argument('--grace', type=float, default=5.0, metavar='S',
                    help='wall time a node gets to exit after SIGINT before SIGTERM [s]')
-    p.add_argument('--cpu-affinity', choices=('auto', 'off'), default='auto',
-                   help='auto: in lockstep, plant and controllers share one CPU, the trajectory '
-                        'and the monitor the others (faster hand-overs); off: leave it to the OS')
     return p
 
 
@@ -562,23 +510,16 @@ def run(cfg, args):
     """Run the graph for ``cfg``; returns (exit code, result dict)."""
     warm_numba_cache(cfg)
     scratch = tempfile.mkdtemp(prefix='quad_fntsmc_launch_')
-    plan = cpu_plan(cfg)
-    if plan:
-        chain = ', '.join(str(c) for c in sorted(plan['plant']))
-        rest = ', '.join(str(c) for c in sorted(plan['']))
-        _log(f'lockstep: {", ".join(CHAIN_NODES)} on CPU {chain}; trajectory and monitor on '
-             f'CPU {rest} (--cpu-affinity off: no pinning)')
     try:
-        with pinned(plan.get('')):
-            return _run(cfg, args, write_overrides(cfg, scratch, monitored=True), plan)
+        return _run(cfg, args, write_overrides(cfg, scratch, monitored=True))
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
-def _run(cfg, args, overrides_file, plan):
+def _run(cfg, args, overrides_file):
     from quad_fntsmc import recording
     children = [Child(name, node_command(cfg, name, module, overrides_file=overrides_file,
-                                         monitored=True), cpus=plan.get(name))
+                                         monitored=True))
                 for name, module in NODES]
     group = ProcessGroup(children, env=child_env(), echo=not args.quiet)
     monitor = Monitor(cfg, record=bool(args.record))
@@ -684,8 +625,7 @@ def _run(cfg, args, overrides_file, plan):
         _log(f'warning: {text}')
     result['warnings'] = warnings
     result['messages'] = capture.counts()
-    result['nodes'] = [{'name': c.name, 'pid': c.pid, 'exit_code': exit_codes.get(c.name),
-                        'cpus': sorted(c.cpus) if c.cpus else None}
+    result['nodes'] = [{'name': c.name, 'pid': c.pid, 'exit_code': exit_codes.get(c.name)}
                        for c in children]
     if isinstance(failure, Child):
         result['error'] = f'node {failure.name} exited ({describe_exit(failure.returncode)})'

@@ -89,28 +89,6 @@ def _cfg(**kw):
     return launcher.RunConfig(**base)
 
 
-def test_cpu_plan_puts_the_step_chain_on_one_cpu():
-    plan = launcher.cpu_plan(_cfg(lockstep=True), available={0, 1, 2, 3})
-    assert plan == {'plant': {3}, 'attitude_controller': {3}, 'position_controller': {3},
-                    'trajectory': {0, 1, 2}, '': {0, 1, 2}}
-    assert launcher.cpu_plan(_cfg(lockstep=True), available={5, 7}) == {
-        'plant': {7}, 'attitude_controller': {7}, 'position_controller': {7},
-        'trajectory': {5}, '': {5}}
-    assert launcher.cpu_plan(_cfg(lockstep=True), available={0}) == {}      # one CPU: as is
-    assert launcher.cpu_plan(_cfg(lockstep=False), available={0, 1}) == {}  # real time
-    assert launcher.cpu_plan(_cfg(lockstep=True, cpu_affinity='off'), available={0, 1}) == {}
-
-
-def test_pinned_restores_the_affinity():
-    before = os.sched_getaffinity(0)
-    one = {min(before)}
-    with launcher.pinned(one):
-        assert os.sched_getaffinity(0) == one
-    assert os.sched_getaffinity(0) == before
-    with launcher.pinned(None):
-        assert os.sched_getaffinity(0) == before
-
-
 def test_node_command_lockstep():
     argv = launcher.node_command(_cfg(), 'plant', 'plant_node', python='py')
     assert argv[:4] == ['py', '-m', 'quad_fntsmc.nodes.plant_node', '--ros-args']
@@ -437,9 +415,6 @@ def test_lockstep_hover_json_record_and_plot(ros_env, tmp_path):
     assert result['rmse_position_m'] < 0.5  # hover at 1 m: settled by t = 5 s
     assert {n['name'] for n in result['nodes']} == set(NODE_NAMES)
     assert all(launcher.stopped_cleanly(n['exit_code']) for n in result['nodes']), result
-    plan = launcher.cpu_plan(_cfg(lockstep=True))
-    assert {n['name']: n['cpus'] for n in result['nodes']} == \
-        {name: sorted(plan[name]) if plan else None for name in NODE_NAMES}
     assert png.is_file() and png.stat().st_size > 10_000
     assert result['bag'] == str(bag)
     counts = recording.read_bag_counts(bag)
@@ -466,12 +441,6 @@ def test_a_dead_node_stops_the_graph(ros_env, tmp_path):
         assert run.wait_for('graph running', timeout=70), run.stderr()
         children = _node_children(run.proc.pid)
         assert set(children) == set(NODE_NAMES), children
-        # lockstep: the nodes run (every thread of theirs) where cpu_plan puts them
-        plan = launcher.cpu_plan(_cfg(lockstep=True))
-        for name, pid in children.items():
-            for tid in os.listdir(f'/proc/{pid}/task'):
-                assert os.sched_getaffinity(int(tid)) == \
-                    (plan[name] if plan else os.sched_getaffinity(0)), (name, tid)
         os.kill(children['position_controller'], signal.SIGKILL)
         run.finish(timeout=30)
     finally:
@@ -532,9 +501,8 @@ def test_killed_launcher_leaves_no_orphans(ros_env, tmp_path):
 def test_parser_accepts_the_documented_options():
     args = launcher.build_parser().parse_args(
         ['--params', 'f.yaml', '--namespace', 'uav1', '--scenario', 'helix', '--duration', '6',
-         '--lockstep', '--record', 'd', '--json', '--plot', 'p.png', '--controller', 'pid',
-         '--cpu-affinity', 'off'])
+         '--lockstep', '--record', 'd', '--json', '--plot', 'p.png', '--controller', 'pid'])
     assert isinstance(args, Namespace)
     assert (args.params, args.namespace, args.scenario, args.duration, args.lockstep,
-            args.record, args.json, args.plot, args.controller, args.cpu_affinity) == (
-        'f.yaml', 'uav1', 'helix', 6.0, True, 'd', True, 'p.png', 'pid', 'off')
+            args.record, args.json, args.plot, args.controller) == (
+        'f.yaml', 'uav1', 'helix', 6.0, True, 'd', True, 'p.png', 'pid')
