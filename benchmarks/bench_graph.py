@@ -319,8 +319,8 @@ def main(argv=None):
     sc = get_scenario(args.scenario)
     ck = results.get('lockstep_clock_probe')
     if ck:
-        _row(f'lockstep RTF, loops {ATTITUDE_HZ:g}/{args.position_rate_hz:g} Hz', f'{ck["rtf"]:.2f}x',
-             f'>= {RTF_TARGET:g}x', ck['rtf'] >= RTF_TARGET)
+        _row(f'lockstep RTF, loops {ATTITUDE_HZ:g}/{args.position_rate_hz:g} Hz',
+             f'{ck["rtf"]:.2f}x', f'>= {RTF_TARGET:g}x', ck['rtf'] >= RTF_TARGET)
     ck = results.get('lockstep_clock_probe_scenario_rates')
     if ck:
         _row(f'lockstep RTF, loops {sc.control_rate_hz:g}/{sc.position_rate_hz:g} Hz '

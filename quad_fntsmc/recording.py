@@ -259,8 +259,8 @@ def build_log(capture, t0_s=0.0, duration_s=None):
 
     Every other stream is sampled with a zero-order hold at each true-state stamp (in lockstep
     the stamps are identical, so this is an exact join); the reference is carried forward from
-    its standing sample by its derivatives (``held_reference``). ``t`` is relative to ``t0_s``; samples
-    before the first reference/wrench or at/after ``duration_s`` are dropped.
+    its standing sample by its derivatives (``held_reference``). ``t`` is relative to ``t0_s``;
+    samples before the first reference/wrench or at/after ``duration_s`` are dropped.
     """
     t_gt, gt = _decode(capture, 'ground_truth', {
         'position': lambda m: _v3(m.pose.pose.position),

@@ -14,7 +14,8 @@ from quad_fntsmc.core.controllers import make_attitude_controller
 from quad_fntsmc.errors import ConfigError
 from quad_fntsmc.nodes import conversions as C
 from quad_fntsmc.nodes.common import decode_input, run, standing
-from quad_fntsmc.nodes.controller_node import ControllerNode
+from quad_fntsmc.nodes.controller_node import (ADAPT_SETTING, CLOCK_STALL_SETTING, ControllerNode,
+                                               land_setting, timeout_setting)
 from quad_fntsmc.nodes.failsafe import AttitudeMode as M, level_setpoint
 from quad_fntsmc.nodes.params import declare
 
@@ -23,15 +24,11 @@ class AttitudeControllerNode(ControllerNode):
     """Attitude loop of the cascade (input ``attitude_setpoint``, watched as ``setpoint``)."""
 
     RUNTIME = [
-        ('adapt', True, 'online estimation (RBFNN adaptation) enabled', None, None),
-        ('odom_timeout_s', 0.5, 'odometry older than this -> BLIND_DESCENT [s] (node time)',
-         0.001, 60.0),
-        ('setpoint_timeout_s', 0.5, 'setpoint older than this -> LEVEL_DESCENT [s] (node time)',
-         0.001, 60.0),
-        ('land_thrust_factor', 0.9, 'failsafe descent thrust as a fraction of the nominal hover '
-         'thrust [-]', 0.0, 1.0),
-        ('clock_stall_s', 1.0, 'sim clock not advancing for this wall time -> inputs stale [s]',
-         0.01, 60.0),
+        ADAPT_SETTING,
+        timeout_setting('odom_timeout_s', 'odometry', 'BLIND_DESCENT'),
+        timeout_setting('setpoint_timeout_s', 'setpoint', 'LEVEL_DESCENT'),
+        land_setting('failsafe descent'),
+        CLOCK_STALL_SETTING,
     ]
     MAKE = staticmethod(make_attitude_controller)
     RATE = ('control_rate_hz', 500.0, 'attitude loop rate [Hz] in real-time mode (lockstep: '

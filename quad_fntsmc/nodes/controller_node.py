@@ -21,6 +21,23 @@ from quad_fntsmc.nodes.failsafe import ModeLog, RateMeter, StampClock, Watchdog,
 from quad_fntsmc.nodes.params import (GainParameters, Settings, declare, declare_vehicle,
                                       warn_unknown_overrides)
 
+ADAPT_SETTING = ('adapt', True, 'online estimation (RBFNN adaptation) enabled', None, None)
+CLOCK_STALL_SETTING = ('clock_stall_s', 1.0, 'sim clock not advancing for this wall time -> '
+                       'inputs stale [s]', 0.01, 60.0)
+"""Run-time settings both controller nodes have (their ``RUNTIME`` entries)."""
+
+
+def timeout_setting(name, stream, failsafe):
+    """The run-time setting ``name`` [s]: ``stream`` older than this -> ``failsafe``."""
+    return (name, 0.5, f'{stream} older than this -> {failsafe} [s] (node time)', 0.001, 60.0)
+
+
+def land_setting(when):
+    """``land_thrust_factor``: the descent thrust ``when`` (a failsafe), of the hover thrust."""
+    return ('land_thrust_factor', 0.9, f'{when} thrust as a fraction of the nominal hover thrust '
+            '[-]', 0.0, 1.0)
+
+
 BACKLOG = 256
 """Lockstep: at most this many unanswered inputs of one kind are kept (the oldest goes first)."""
 

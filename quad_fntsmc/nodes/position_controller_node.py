@@ -15,7 +15,8 @@ from quad_fntsmc.core.controllers import make_position_controller
 from quad_fntsmc.core.types import Reference
 from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D
 from quad_fntsmc.nodes.common import DUE_TOLERANCE_NS, decode_input, run, standing
-from quad_fntsmc.nodes.controller_node import ControllerNode
+from quad_fntsmc.nodes.controller_node import (ADAPT_SETTING, CLOCK_STALL_SETTING, ControllerNode,
+                                               land_setting, timeout_setting)
 from quad_fntsmc.nodes.failsafe import PositionMode as M, level_setpoint
 
 
@@ -23,16 +24,12 @@ class PositionControllerNode(ControllerNode):
     """Position loop of the cascade (its input is ``reference``, watched as ``reference``)."""
 
     RUNTIME = [
-        ('adapt', True, 'online estimation (RBFNN adaptation) enabled', None, None),
-        ('odom_timeout_s', 0.5, 'odometry older than this -> BLIND_HOLD [s] (node time)',
-         0.001, 60.0),
-        ('reference_timeout_s', 0.5, 'reference older than this -> HOLD [s] (node time)',
-         0.001, 60.0),
+        ADAPT_SETTING,
+        timeout_setting('odom_timeout_s', 'odometry', 'BLIND_HOLD'),
+        timeout_setting('reference_timeout_s', 'reference', 'HOLD'),
         ('hold_time_s', 2.0, 'BLIND_HOLD duration before BLIND_LAND [s]', 0.0, 600.0),
-        ('land_thrust_factor', 0.9, 'BLIND_LAND thrust as a fraction of the nominal hover '
-         'thrust [-]', 0.0, 1.0),
-        ('clock_stall_s', 1.0, 'sim clock not advancing for this wall time -> inputs stale [s]',
-         0.01, 60.0),
+        land_setting('BLIND_LAND'),
+        CLOCK_STALL_SETTING,
     ]
     MAKE = staticmethod(make_position_controller)
     RATE = ('position_rate_hz', 100.0, 'position loop rate [Hz] (lockstep: due every 1/rate_hz '
