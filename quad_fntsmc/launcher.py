@@ -37,14 +37,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from quad_fntsmc.errors import ConfigError, QuadFntsmcError
-
-NODES = (
-    ('trajectory', 'trajectory_node'),
-    ('position_controller', 'position_controller_node'),
-    ('attitude_controller', 'attitude_controller_node'),
-    ('plant', 'plant_node'),
-)
-"""(node name, module in ``quad_fntsmc.nodes``), in start order (the plant last)."""
+from quad_fntsmc.graph import NODES, Graph
 
 PARAMS_FILE = 'quad_fntsmc.yaml'
 DEFAULT_CONTROLLER = 'fntsmc_rbfnn'
@@ -219,6 +212,17 @@ class RunConfig:
     vehicle: object  # core.vehicle.VehicleParams of the plant (mixer saturation figure)
     trajectory_kind: Optional[str] = None  # the scenario's (overrides a kind in the params file)
     control_rate_hz: float = 500.0  # plant steps per sim second (lockstep completeness check)
+    backend: str = 'sim'
+    level: str = 'wrench'
+
+    def graph(self, monitored=False):
+        """The :class:`~quad_fntsmc.graph.Graph` this run starts (``monitored``: the launcher's
+        monitor subscribes ``ground_truth/odom`` and must see the first lockstep step)."""
+        return Graph(scenario=self.scenario, controller=self.controller, lockstep=self.lockstep,
+                     backend=self.backend, level=self.level,
+                     duration_s=self.duration_s + PLANT_DURATION_MARGIN_S,
+                     trajectory_kind=self.trajectory_kind,
+                     wait_subscribers=int(self.lockstep and monitored))
 
 
 def normalize_namespace(ns):
@@ -301,24 +305,8 @@ def _fmt(value):
 
 
 def node_parameters(cfg, node, monitored=False):
-    """The ``-p`` overrides each node gets (docs/interfaces.md, Parameters); ``monitored``: the
-    launcher's monitor subscribes ``ground_truth/odom`` and must see the first lockstep step."""
-    # lockstep: the controllers take time from their inputs' stamps (StampClock) and the
-    # trajectory from the /clock ticks it subscribes itself; rclpy's sim-time clock in any of
-    # them would only cost one more wake-up per step (their logs carry wall time)
-    p = {'lockstep': cfg.lockstep, 'use_sim_time': False}
-    if cfg.scenario:
-        p['scenario'] = cfg.scenario
-    if node == 'trajectory' and cfg.trajectory_kind:
-        p['kind'] = cfg.trajectory_kind  # a `kind` in the params file must not win
-    if node in ('position_controller', 'attitude_controller'):
-        p['controller'] = cfg.controller
-    if node == 'plant':
-        p['publish_clock'] = cfg.lockstep  # real time: every node on the wall clock
-        p['duration_s'] = cfg.duration_s + PLANT_DURATION_MARGIN_S
-        p['exit_on_finish'] = False
-        p['lockstep_wait_subscribers'] = int(cfg.lockstep and monitored)
-    return p
+    """The ``-p`` overrides each node gets (:meth:`quad_fntsmc.graph.Graph.parameters`)."""
+    return cfg.graph(monitored).parameters(node)
 
 
 def write_overrides(cfg, directory, monitored=False):
@@ -330,7 +318,7 @@ def write_overrides(cfg, directory, monitored=False):
     """
     import yaml
     data = {f'/**/{node}': {'ros__parameters': node_parameters(cfg, node, monitored)}
-            for node, _m in NODES}
+            for node, _m in cfg.graph(monitored).nodes()}
     path = Path(directory) / 'launch_overrides.yaml'
     path.write_text('# written by quad-fntsmc launch\n' + yaml.safe_dump(data, sort_keys=False))
     return path
@@ -520,7 +508,7 @@ def _run(cfg, args, overrides_file):
     from quad_fntsmc import recording
     children = [Child(name, node_command(cfg, name, module, overrides_file=overrides_file,
                                          monitored=True))
-                for name, module in NODES]
+                for name, module in cfg.graph(monitored=True).nodes()]
     group = ProcessGroup(children, env=child_env(), echo=not args.quiet)
     monitor = Monitor(cfg, record=bool(args.record))
     capture = monitor.capture
@@ -533,7 +521,7 @@ def _run(cfg, args, overrides_file):
             # the plant last, once the monitor sees the other nodes' publishers: in lockstep
             # the plant starts stepping as soon as the controllers answer, and the monitor
             # must not miss the first steps while it discovers the graph
-            group.start([name for name, _m in NODES if name != 'plant'])
+            group.start([c.name for c in children if c.name != 'plant'])
             plant_started = False
             last_sim, last_progress = None, time.monotonic()
             while True:

@@ -229,6 +229,8 @@ def _smoothstep9_table() -> NDArray[np.float64]:
 
 
 _SMOOTH9 = _smoothstep9_table()
+_SMOOTH9_INTEGRAL = np.polynomial.polynomial.polyint(_SMOOTH9[0])
+"""u^j coefficients of the integral of the smoothstep from 0 (it reaches 1/2 at u = 1)."""
 
 
 def _smoothstep9(u: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -315,7 +317,8 @@ def _tangent_yaw(d: NDArray[np.float64]):
 
 
 class _Periodic(_Base):
-    """Sum of per-axis sinusoids + centre + linear climb; yaw fixed or along the velocity."""
+    """Sum of per-axis sinusoids + centre + linear climb; yaw fixed or along the velocity;
+    ``ramp`` > 0 [s] eases the motion in from rest (a smooth time warp, :func:`_time_warp`)."""
 
     _amp: NDArray[np.float64]
     _freq: NDArray[np.float64]
@@ -328,16 +331,60 @@ class _Periodic(_Base):
         desc = "fixed yaw, or offset from the velocity heading in 'tangent' mode [rad]"
         self._params['yaw'] = _num(o, 'yaw', yaw, -_YAW_LIM, _YAW_LIM, desc)
 
+    def _ramp_param(self, o: str, ramp: float) -> None:
+        self._params['ramp'] = _num(o, 'ramp', ramp, 0.0, 1e3, 'time over which the speed '
+                                    'ramps in from rest [s] (0 = full speed from t0)')
+        if self._params['ramp'] > 0.0 and self._params['yaw_mode'] == 'tangent':
+            msg = f"{o}.ramp: a ramp starts from rest, where 'tangent' yaw is undefined; use " \
+                  "yaw_mode 'fixed' or ramp 0"
+            raise ConfigError(msg)
+
     def _eval(self, tau):
-        d = _sinusoids(tau, self._amp, self._freq, self._phase)
+        ramp = self._params.get('ramp', 0.0)
+        warp = _time_warp(tau, ramp) if ramp > 0.0 and tau.min() < ramp else None
+        s = tau - 0.5 * ramp if warp is None else warp[:, 0]   # past the ramp: a plain shift
+        d = _sinusoids(s, self._amp, self._freq, self._phase)
         d[:, 0] += self._offset
-        d[:, 0, 2] += self._climb * tau
+        d[:, 0, 2] += self._climb * s
         d[:, 1, 2] += self._climb
+        if warp is not None:
+            d = _chain(d, warp)
         yaw = self._params['yaw']
         if self._params['yaw_mode'] == 'fixed':
             return _stack(tau.size, d, yaw)
         psi, rate, acc = _tangent_yaw(d)
         return _stack(tau.size, d, psi + yaw, rate, acc)
+
+
+def _time_warp(tau: NDArray[np.float64], ramp: float) -> NDArray[np.float64]:
+    """Warped time s(tau) and its 4 derivatives, shape (n, 5): ds/dtau rises from 0 to 1 over
+    [0, ramp] along the degree-9 smoothstep (so a periodic path starts from rest, snap-smooth),
+    then s = tau - ramp / 2 (the smoothstep integrates to 1/2)."""
+    u = np.clip(tau / ramp, 0.0, 1.0)
+    smooth = _smoothstep9(u)                      # ds/dtau as a function of u, and d/du of it
+    integral = np.polynomial.polynomial.polyval(u, _SMOOTH9_INTEGRAL)
+    out = np.empty((tau.size, _NDER))
+    out[:, 0] = ramp * integral
+    out[:, 1:] = smooth[:, :_NDER - 1] / ramp ** np.arange(_NDER - 1)
+    late = tau > ramp
+    out[late, 0] = tau[late] - 0.5 * ramp
+    out[late, 1], out[late, 2:] = 1.0, 0.0
+    return out
+
+
+def _chain(d: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Derivatives of f(s(tau)) from those of f at s, ``d`` (n, 5, 3), and of s, ``w`` (n, 5)
+    (Faa di Bruno up to the fourth order)."""
+    w1, w2, w3, w4 = (w[:, k, None] for k in range(1, _NDER))
+    f1, f2, f3, f4 = (d[:, k] for k in range(1, _NDER))
+    out = np.empty_like(d)
+    out[:, 0] = d[:, 0]
+    out[:, 1] = f1 * w1
+    out[:, 2] = f2 * w1 ** 2 + f1 * w2
+    out[:, 3] = f3 * w1 ** 3 + 3.0 * f2 * w1 * w2 + f1 * w3
+    out[:, 4] = (f4 * w1 ** 4 + 6.0 * f3 * w1 ** 2 * w2 + f2 * (3.0 * w2 ** 2 + 4.0 * w1 * w3)
+                 + f1 * w4)
+    return out
 
 
 def _circle_terms(self: _Periodic, o: str, radius: Any, omega: Any, phase: Any) -> None:
@@ -369,11 +416,12 @@ class Circle(_Periodic):
 
     def __init__(self, *, center: ArrayLike = (0.0, 0.0, 1.0), radius: float = 1.0,
                  omega: float = 0.5, phase: float = 0.0, yaw_mode: str = 'fixed',
-                 yaw: float = 0.0, t0: float = 0.0) -> None:
+                 yaw: float = 0.0, ramp: float = 0.0, t0: float = 0.0) -> None:
         o = 'Circle'
         self._params = {'center': _arr(o, 'center', center, (3,), -_POS_LIM, _POS_LIM, '[m] ENU')}
         _circle_terms(self, o, radius, omega, phase)
         self._yaw_params(o, yaw_mode, yaw)
+        self._ramp_param(o, ramp)
         _check_tangent(self, o, self._params['omega'] != 0.0, 'omega != 0')
         self._offset = self._params['center']
         self._set_t0(t0)
@@ -391,7 +439,8 @@ class Helix(_Periodic):
 
     def __init__(self, *, center: ArrayLike = (0.0, 0.0), z0: float = 1.0, radius: float = 1.0,
                  omega: float = 0.5, climb_rate: float = 0.1, phase: float = 0.0,
-                 yaw_mode: str = 'fixed', yaw: float = 0.0, t0: float = 0.0) -> None:
+                 yaw_mode: str = 'fixed', yaw: float = 0.0, ramp: float = 0.0,
+                 t0: float = 0.0) -> None:
         o = 'Helix'
         p = self._params = {
             'center': _arr(o, 'center', center, (2,), -_POS_LIM, _POS_LIM, 'axis x, y [m] ENU'),
@@ -400,6 +449,7 @@ class Helix(_Periodic):
         p['climb_rate'] = _num(o, 'climb_rate', climb_rate, -10.0, 10.0,
                                'vertical speed [m/s], > 0 up')
         self._yaw_params(o, yaw_mode, yaw)
+        self._ramp_param(o, ramp)
         _check_tangent(self, o, p['omega'] != 0.0, 'omega != 0')
         self._offset = np.array([p['center'][0], p['center'][1], p['z0']])
         self._climb = p['climb_rate']
@@ -417,7 +467,8 @@ class Figure8(_Periodic):
 
     def __init__(self, *, center: ArrayLike = (0.0, 0.0, 1.0), amp_x: float = 1.0,
                  amp_y: float = 0.5, amp_z: float = 0.0, omega: float = 0.5,
-                 yaw_mode: str = 'fixed', yaw: float = 0.0, t0: float = 0.0) -> None:
+                 yaw_mode: str = 'fixed', yaw: float = 0.0, ramp: float = 0.0,
+                 t0: float = 0.0) -> None:
         o = 'Figure8'
         p = self._params = {
             'center': _arr(o, 'center', center, (3,), -_POS_LIM, _POS_LIM, '[m] ENU')}
@@ -425,6 +476,7 @@ class Figure8(_Periodic):
             p[name] = _num(o, name, v, 0.0, 1e3, 'amplitude [m]')
         p['omega'] = _num(o, 'omega', omega, -20.0, 20.0, 'x angular frequency [rad/s]')
         self._yaw_params(o, yaw_mode, yaw)
+        self._ramp_param(o, ramp)
         _check_tangent(self, o, p['omega'] != 0.0 and p['amp_x'] > 0.0 and p['amp_y'] > 0.0,
                        'amp_x > 0, amp_y > 0, omega != 0')
         w = p['omega']

@@ -19,6 +19,8 @@ from quad_fntsmc.nodes.controller_node import (ADAPT_SETTING, CLOCK_STALL_SETTIN
 from quad_fntsmc.nodes.failsafe import AttitudeMode as M, level_setpoint
 from quad_fntsmc.nodes.params import declare
 
+OUTPUTS = ('wrench',)
+
 
 class AttitudeControllerNode(ControllerNode):
     """Attitude loop of the cascade (input ``attitude_setpoint``, watched as ``setpoint``)."""
@@ -50,6 +52,13 @@ class AttitudeControllerNode(ControllerNode):
                                "rate_hz timer ('timer'); lockstep: every step", read_only=True)
         if self.trigger not in ('odom', 'timer'):
             msg = f"trigger: {self.trigger!r} is not one of ['odom', 'timer']"
+            raise ConfigError(msg)
+        self.output = declare(self, 'output', 'wrench', "what the loop commands: 'wrench' "
+                              "(thrust + torque on wrench_cmd, for the plant's mixer) or 'rates' "
+                              '(body rates + thrust on rates_cmd, for an autopilot rate loop)',
+                              read_only=True)
+        if self.output not in OUTPUTS:
+            msg = f'output: {self.output!r} is not one of {list(OUTPUTS)}'
             raise ConfigError(msg)
 
     # ----- inputs ----------------------------------------------------------------------------

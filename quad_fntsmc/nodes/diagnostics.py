@@ -23,12 +23,13 @@ def diagnostic_array(node, level, message, values, stamp=None):
     msg.header.stamp = stamp if stamp is not None else node.get_clock().now().to_msg()
     st = DiagnosticStatus(level=level, name=node.get_fully_qualified_name(), message=message,
                           hardware_id=node.get_namespace())
-    st.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
+    st.values = [KeyValue(key=str(k), value=format_value(v)) for k, v in values.items()]
     msg.status = [st]
     return msg
 
 
-def _fmt(v):
+def format_value(v):
+    """A diagnostics value as text: true/false, floats with 6 significant digits."""
     if isinstance(v, bool):
         return 'true' if v else 'false'
     if isinstance(v, float):

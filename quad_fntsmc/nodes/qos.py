@@ -53,3 +53,11 @@ def diagnostics_publisher():
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+def status_publisher():
+    """``~/status`` (the vehicle state, published on change): RELIABLE, KEEP_LAST 1,
+    TRANSIENT_LOCAL, so a late subscriber gets the current state at once."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

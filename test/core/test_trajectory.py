@@ -28,6 +28,10 @@ CASES = [
     ('figure8_tangent', 'figure8', {'amp_x': 1.5, 'amp_y': 0.7, 'amp_z': 0.2, 'omega': 0.9,
                                     'yaw_mode': 'tangent'}),
     ('figure8_neuralfly', 'figure8', {'amp_x': 1.25, 'amp_y': 0.0, 'amp_z': 0.75, 'omega': 1.0}),
+    ('circle_ramp', 'circle', {'radius': 1.5, 'omega': 1.3, 'ramp': 2.0, 'yaw': 0.2}),
+    ('helix_ramp', 'helix', {'omega': 1.0, 'climb_rate': 0.3, 'ramp': 1.5}),
+    ('figure8_ramp', 'figure8', {'amp_x': 1.5, 'amp_y': 0.7, 'amp_z': 0.2, 'omega': 0.9,
+                                 'ramp': 3.0}),
     ('waypoints', 'waypoints', {'waypoints': WAYPOINTS, 'speed': 1.0,
                                 'yaws': [0.0, 1.0, 3.0, -3.0, 0.0]}),
     ('waypoints_moving_start', 'waypoints', {'waypoints': WAYPOINTS, 'durations': [1, 2, 1.5, 3],
@@ -158,6 +162,26 @@ def test_circle_tangent_yaw_follows_velocity():
     np.testing.assert_allclose(tj.wrap_angle(s[:, L.RYAW] - heading), 0.0, atol=1e-12)
     np.testing.assert_allclose(s[:, L.RYAW_RATE], 0.5, atol=1e-12)
     np.testing.assert_allclose(s[:, L.RYAW_ACC], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize('kind', ['circle', 'helix', 'figure8'])
+def test_ramp_starts_at_rest_and_then_runs_the_path_half_a_ramp_late(kind):
+    ramp = 2.0
+    eased, plain = tj.make_trajectory(kind, ramp=ramp), tj.make_trajectory(kind)
+    start = eased.sample(0.0)
+    np.testing.assert_allclose(start[L.RV.start:L.RS.stop], 0.0, atol=1e-15)   # at rest
+    np.testing.assert_allclose(start[L.RP], plain.sample(0.0)[L.RP], atol=1e-15)
+    t = np.linspace(ramp, ramp + 20.0, 101)
+    np.testing.assert_allclose(eased.sample(t), plain.sample(t - ramp / 2), atol=1e-12)
+    speed = np.linalg.norm(eased.sample(np.linspace(0.0, ramp, 201))[:, L.RV], axis=1)
+    assert speed[-1] == pytest.approx(np.linalg.norm(plain.sample(ramp / 2)[L.RV]), rel=1e-9)
+    if kind != 'figure8':                             # constant path speed: it rises smoothly
+        assert np.all(np.diff(speed) >= -1e-12)
+
+
+def test_ramp_refuses_tangent_yaw():
+    with pytest.raises(ConfigError, match='Circle.ramp'):
+        tj.Circle(omega=1.0, yaw_mode='tangent', ramp=1.0)
 
 
 def test_figure8_neuralfly_formula():

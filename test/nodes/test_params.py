@@ -67,8 +67,8 @@ def test_bad_yaml_fails_node_with_parameter_name(launch, tmp_path, module, secti
     assert name in proc.output()
 
 
-def test_mavlink_backend_is_refused_clearly(launch):
-    """backend: mavlink is not implemented yet: a clear error, exit != 0."""
-    proc = launch('plant_node', '/mav', params={'backend': 'mavlink'})
+def test_unknown_backend_is_refused_clearly(launch):
+    """An unknown backend: exit != 0 with the known ones named."""
+    proc = launch('plant_node', '/mav', params={'backend': 'gazebo'})
     assert proc.wait(60.0) != 0
-    assert 'mavlink' in proc.output() and 'not available' in proc.output()
+    assert "backend: 'gazebo' is not one of ['sim'" in proc.output()
