@@ -30,7 +30,8 @@ setup(
     extras_require={
         # PyPI builds of rclpy/Fast DDS/common_interfaces for machines without an apt ROS 2
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces', 'rosbags>=0.10'],
-        'mavlink': ['pymavlink>=2.4'],
+        # the MAVLink backend; pyserial for serial-port URLs (/dev/ttyACM0,921600)
+        'mavlink': ['pymavlink>=2.4', 'pyserial>=3.5'],
         'test': ['pytest>=7', 'colcon-common-extensions'],
     },
     zip_safe=True,

@@ -24,6 +24,9 @@ position:
     sigma_w: [0.05, 0.05, 0.05]  # [1/s] sigma-modification leakage [5.2]
     w_max: [30.0, 30.0, 30.0]    # [m/s^2] weight norm bound [5.2]
     s_norm: [0.5, 0.5, 0.5]      # [m/s] normalised adaptation (fntsmc.py doc) [tuned: 0.1 cannot learn the mass error, none lets 20 % of figure8_wind MC runs fly away]
+  rate_feedforward:
+    enabled: 1                   # [-] 1: SP_W = body rate of the commanded attitude (for an autopilot's attitude loop), 0: SP_W = 0
+    tau: 0.03                    # [s] low-pass of that rate (exact first order) [PROPOSED: 3 periods of the 100 Hz position loop smooth the differentiated q_d; the 30 ms lag is under a third of the 0.1 s attitude-P time constant (1/MC_ROLL_P) it feeds]
   limits:
     tilt_max: 0.6108652381980153 # [rad] 35 deg [5.2]
     thrust_min: 0.15             # [-] of nominal max thrust (~0.3 g specific thrust at T/W 2) [5.2]
@@ -54,3 +57,6 @@ attitude:
     ff_scale: 0.25               # [-] Theta_d_ddot feed-forward scale, P5 [tuned: 1.0 doubles torque TV under helix_noise sensor noise (560 vs 238 N m/s), position RMSE unchanged]
   limits:
     torque: [1.0, 1.0, 1.0]      # [-] of VehicleParams.torque_max() per axis [PROPOSED]
+  rate_output:                   # rates output (attitude_rates_step, for an autopilot's rate loop); kappa1 = (2 - alpha) sigma^(alpha-1) = 3.93156 rad^(alpha-1) at alpha 5/7, sigma 0.02
+    beta: [2.5435221812956046, 2.5435221812956046, 0.7121862107627692]  # [rad^(1-alpha)/s] beta kappa1 = [10, 10, 2.8] 1/s inside the sigma patch = PX4 MC_ROLL_P, MC_PITCH_P (as config/gains_pid.yaml: 10) and MC_YAW_P 2.8 [PX4]; change with alpha or sigma [PROPOSED]
+    rate_max: [8.0, 8.0, 3.490658503988659]  # [rad/s] body-rate command limit: config/gains_pid.yaml rate_max_rp 8 (tuned), MC_YAWRATE_MAX 200 deg/s [PX4]

@@ -50,6 +50,8 @@
     rbfnn.sigma_w: [0.05, 0.05, 0.05]  # sigma-modification leakage [1/s] [0, 1e+06]
     rbfnn.w_max: [30.0, 30.0, 30.0]  # weight norm bound (projection) [m/s^2] (0, 1e+06]
     rbfnn.s_norm: [0.5, 0.5, 0.5]  # adaptation normalisation: learn from s/(1+(s/s_norm)^2) [m/s] (0, 1e+06]
+    rate_feedforward.enabled: 1  # SP_W = body rate of the commanded attitude (1) or zeros (0) [0, 1]
+    rate_feedforward.tau: 0.03  # low-pass time constant of that body rate [s] (0, 1]
     limits.tilt_max: 0.6108652381980153  # maximum tilt of the thrust vector from vertical [rad] (0, 1.4]
     limits.thrust_min: 0.15  # minimum collective thrust, fraction of the nominal maximum thrust [-] [0, 1)
     limits.thrust_max: 0.9  # maximum collective thrust, fraction of the nominal maximum thrust [-] (0, 1]
@@ -84,6 +86,8 @@
     command_filter.zeta: 0.9  # damping ratio of the Theta_d filter [-] (0, 5]
     command_filter.ff_scale: 0.25  # scale of the Theta_d_ddot feed-forward (P5) [-] [0, 1]
     limits.torque: [1.0, 1.0, 1.0]  # torque limit per axis [roll, pitch, yaw], fraction of the nominal vehicle torque
+    rate_output.beta: [2.5435221812956046, 2.5435221812956046, 0.7121862107627692]  # rates output beta_r
+    rate_output.rate_max: [8.0, 8.0, 3.490658503988659]  # body-rate command limit [rad/s] (0, 50]
 
 /**/plant:
   ros__parameters:

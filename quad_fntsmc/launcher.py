@@ -43,8 +43,11 @@ PARAMS_FILE = 'quad_fntsmc.yaml'
 DEFAULT_CONTROLLER = 'fntsmc_rbfnn'
 PLANT_DURATION_MARGIN_S = 0.5
 """The plant runs this much sim time past ``--duration`` (the launcher decides the end)."""
-UPSTREAM_STREAMS = ('reference', 'attitude_setpoint', 'wrench')
-"""Streams of trajectory and the controllers the monitor must see before the plant starts."""
+UPSTREAM_STREAMS = {'wrench': ('reference', 'attitude_setpoint', 'wrench'),
+                    'attitude': ('reference', 'attitude_setpoint'),
+                    'rates': ('reference', 'attitude_setpoint', 'rates')}
+"""Per command level: the streams of trajectory and the controllers the monitor must see before
+the plant starts."""
 TAIL_LINES = 30
 """Lines of a node's output kept for the report when it dies."""
 
@@ -286,6 +289,11 @@ def resolve_config(args):
                'duration_s in the params file)')
         raise ConfigError(msg)
     lockstep = args.lockstep or bool(common.get('lockstep', False))
+    from quad_fntsmc.graph import LEVELS
+    level = args.level or _node_section(data, 'plant').get('level') or 'wrench'
+    if level not in LEVELS:
+        msg = f'--level {level!r}: one of {", ".join(LEVELS)}'
+        raise ConfigError(msg)
     return RunConfig(
         params_file=params_file, namespace=normalize_namespace(args.namespace),
         scenario=scenario_name, controller=controller, duration_s=float(duration),
@@ -293,7 +301,7 @@ def resolve_config(args):
         vehicle=scenario.vehicle if scenario else VehicleParams(),
         trajectory_kind=scenario.trajectory_kind if scenario else None,
         control_rate_hz=float(scenario.control_rate_hz if scenario else _node_section(
-            data, 'plant').get('control_rate_hz', 500.0)))
+            data, 'plant').get('control_rate_hz', 500.0)), level=level)
 
 
 def _fmt(value):
@@ -464,6 +472,10 @@ def build_parser():
     p.add_argument('--controller', metavar='NAME', help='fntsmc_rbfnn | fntsmc | pid | se3')
     p.add_argument('--duration', type=float, metavar='S',
                    help='sim time to run [s] (default: the scenario duration)')
+    p.add_argument('--level', choices=('wrench', 'attitude', 'rates'),
+                   help='what the plant is commanded with: wrench (the attitude loop here), '
+                        "attitude or rates (an autopilot's loops, or the simulator's "
+                        'autopilot-like inner loop, underneath)')
     p.add_argument('--lockstep', action='store_true',
                    help='step the graph in lockstep on /clock (as fast as it can go)')
     p.add_argument('--record', metavar='DIR', help='write a rosbag2 of the graph\'s topics')
@@ -537,7 +549,7 @@ def _run(cfg, args, overrides_file):
                     code = EXIT_FAILED
                     break
                 if not plant_started:
-                    if monitor.matched(UPSTREAM_STREAMS) or \
+                    if monitor.matched(UPSTREAM_STREAMS[cfg.level]) or \
                             now - wall_start > args.startup_timeout / 2:
                         group.start(['plant'])
                         plant_started = True

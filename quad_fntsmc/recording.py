@@ -46,6 +46,7 @@ STREAMS = (
     Stream('reference', 'reference', 'trajectory_msgs/msg/MultiDOFJointTrajectory'),
     Stream('attitude_setpoint', 'attitude_setpoint', 'trajectory_msgs/msg/MultiDOFJointTrajectory'),
     Stream('wrench', 'wrench_cmd', 'geometry_msgs/msg/WrenchStamped'),
+    Stream('rates', 'rates_cmd', 'trajectory_msgs/msg/MultiDOFJointTrajectory'),
     Stream('fhat_position', 'position_controller/rbfnn/estimate',
            'geometry_msgs/msg/Vector3Stamped'),
     Stream('fhat_attitude', 'attitude_controller/rbfnn/estimate',

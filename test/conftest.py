@@ -30,3 +30,26 @@ def ros_domain_id():
     domain, handle = lock_domain_id(tempfile.gettempdir())
     yield domain
     handle.close()
+
+
+SITL_PORT = 14600
+"""Main MAVLink port of the session's ArduPilot SITL (its side port is one above)."""
+
+
+@pytest.fixture(scope='session')
+def ardupilot_sitl(ros_domain_id):
+    """One ArduCopter SITL for the session, estimator ready, at speed 1; skipped with the reason
+    unless ``ARDUPILOT_SITL`` names the binary (and ``ARDUPILOT_DEFAULTS`` its defaults file).
+    GUID_OPTIONS 8 (real thrust) is a default of this instance; SITL instance = domain id, so
+    two runs on one machine never share ports."""
+    from quad_fntsmc.errors import ConfigError
+    from quad_fntsmc.mavlink.sitl import ArduPilotSitl
+    instance = ros_domain_id % 50
+    try:
+        sitl = ArduPilotSitl(port=SITL_PORT + 10 * instance, instance=instance,
+                             params={'GUID_OPTIONS': 8})
+    except ConfigError as exc:
+        pytest.skip(f'no ArduPilot SITL: {exc}')
+    sitl.start()
+    yield sitl
+    sitl.stop()

@@ -2,7 +2,9 @@
 
 ``make_controller(name, vehicle)`` returns a cascade (position half + attitude half) with
 ``update(t, state, ref) -> Command``; ``make_position_controller`` and
-``make_attitude_controller`` return the halves alone, as the ROS nodes use them. Names:
+``make_attitude_controller`` return the halves alone, as the ROS nodes use them; an attitude half
+also has ``rates(t, state, setpoint) -> RatesCommand`` (thrust + body rates for an autopilot's
+rate loop; fntsmc family and pid, see :data:`RATE_OUTPUT_NAMES`). Names:
 
 - ``fntsmc_rbfnn``: FNTSMC position and attitude loops with the online RBFNN estimators;
 - ``fntsmc``: the same laws and gains with the networks switched off;
@@ -22,7 +24,7 @@ from quad_fntsmc.core import fntsmc, layout as L, pid, se3
 from quad_fntsmc.core.config import find_config_file, load_yaml
 from quad_fntsmc.core.gains import validate_gains
 from quad_fntsmc.core.mathutil import JIT
-from quad_fntsmc.core.types import AttitudeSetpoint, Command, PositionInfo
+from quad_fntsmc.core.types import AttitudeSetpoint, Command, PositionInfo, RatesCommand
 from quad_fntsmc.core.vehicle import VehicleParams
 from quad_fntsmc.errors import ConfigError
 
@@ -65,6 +67,23 @@ def attitude_step(kind, dt, meas, attsp, params, mem, out):
         se3.attitude_step(dt, meas, attsp, params, mem, out)
     else:
         fntsmc.attitude_step(dt, meas, attsp, params, mem, out)
+
+
+@numba.njit(**JIT)
+def attitude_rates_step(kind, dt, meas, attsp, params, mem, rout):
+    """Run the rates output of the attitude half of controller ``kind`` (fntsmc family or pid;
+    se3 has none: invalid output, zero rates, thrust 0)."""
+    if kind == 2:
+        pid.attitude_rates_step(dt, meas, attsp, params, mem, rout)
+    elif kind == 3:
+        for k in range(L.RATES_OUT_SIZE):
+            rout[k] = 0.0
+    else:
+        fntsmc.attitude_rates_step(dt, meas, attsp, params, mem, rout)
+
+
+RATE_OUTPUT_NAMES = ('fntsmc_rbfnn', 'fntsmc', 'pid')
+"""Controllers whose attitude half has a rates output (:meth:`AttitudeController.rates`)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -210,7 +229,9 @@ class PositionController(_Half):
 
 
 class AttitudeController(_Half):
-    """Attitude half: ``update(t, state, attitude_setpoint) -> Command``."""
+    """Attitude half: ``update(t, state, attitude_setpoint) -> Command`` (thrust + torque), or
+    ``rates(t, state, attitude_setpoint) -> RatesCommand`` (thrust + body rates, for an
+    autopilot's rate loop). Both share the half's memory and time base."""
 
     half = 'attitude'
 
@@ -224,6 +245,7 @@ class AttitudeController(_Half):
         self._meas = np.zeros(L.MEAS_SIZE)
         self._attsp = np.zeros(L.ATTSP_SIZE)
         self._out = np.zeros(L.OUT_SIZE)
+        self._rout = np.zeros(L.RATES_OUT_SIZE)
         super().__init__(name, vehicle, gains, rate_hz)
 
     def update(self, t, state, setpoint, adapt=True):
@@ -233,6 +255,20 @@ class AttitudeController(_Half):
         attitude_step(self.kind, self._dt(t), self._meas, self._attsp, self.params, self.mem,
                       self._out)
         return Command.from_array(self._out)
+
+    def rates(self, t, state, setpoint, adapt=True):
+        """One step at time ``t`` [s]: state and attitude setpoint in, thrust [N] + body-rate
+        command [rad/s, FLU] out (check ``.valid``). Raises ConfigError for se3 (no rates output).
+        """
+        if self.name not in RATE_OUTPUT_NAMES:
+            names = ', '.join(RATE_OUTPUT_NAMES[:-1]) + ' or ' + RATE_OUTPUT_NAMES[-1]
+            msg = f'{self.name} has no rate output (use {names}); its attitude half commands torque'
+            raise ConfigError(msg)
+        state.to_meas(adapt, self._meas)
+        setpoint.to_array(self._attsp)
+        attitude_rates_step(self.kind, self._dt(t), self._meas, self._attsp, self.params,
+                            self.mem, self._rout)
+        return RatesCommand.from_array(self._rout)
 
 
 class CascadeController:

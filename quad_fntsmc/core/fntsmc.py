@@ -11,8 +11,13 @@ Position half (algorithm.md 3.3, per axis i in x, y, z)::
     u_p = P_d_ddot - beta theta'(e) e_dot - F_hat - k1 s - k2 s^[rho] - k_s tanh(s/eps_b)   (C1)
 
 then :func:`setpoint.limit_acceleration` (tilt, thrust limits; P6) and
-:func:`setpoint.acceleration_to_attsp` (ENU eq. 2, psi_d = ref[RYAW]). ``SP_W``/``SP_WDOT`` are 0
-("unknown"): this attitude half derives Theta_d_dot, Theta_d_ddot from its own command filter.
+:func:`setpoint.acceleration_to_attsp` (ENU eq. 2, psi_d = ref[RYAW]). ``SP_W`` is the body rate
+[rad/s, FLU] of the commanded attitude q_d, for an attitude half that takes a rate feed-forward
+(an autopilot's attitude loop, the pid half): ``omega = 2 Im(conj(q_prev) q_d) / dt`` over the
+shorter rotation, low-passed with time constant ``rate_feedforward.tau`` (0 when
+``rate_feedforward.enabled`` is 0, and on the first call). ``SP_WDOT`` is 0 ("unknown"). This
+module's attitude half ignores both: it derives Theta_d_dot, Theta_d_ddot from its own command
+filter, so the feed-forward leaves the wrench-level loop unchanged.
 
 Attitude half (algorithm.md 3.4 "exact kinematics" option, per axis roll, pitch, yaw)::
 
@@ -20,6 +25,14 @@ Attitude half (algorithm.md 3.4 "exact kinematics" option, per axis roll, pitch,
     e = Theta - Theta_d (yaw wrapped, P10),  e_dot = W(Theta) Omega - Theta_d_dot
     u_Theta = ff Theta_d_ddot - beta theta'(e) e_dot - F_hat - k1 s - k2 s^[rho] - k_s tanh(s/eps_b)
     tau = I_bar W^-1 (u_Theta - W_dot Omega) + Omega x I_bar Omega
+
+Rates output (:func:`attitude_rates_step`, for an autopilot's rate loop): the same command filter
+and error, and the body rate that keeps the attitude on the manifold of eq. (8)::
+
+    Theta_dot_cmd = Theta_d_dot - beta_r theta(e),   Omega_cmd = W(Theta)^-1 Theta_dot_cmd
+
+clipped per axis to ``rate_output.rate_max``. With perfect rate tracking s = 0 holds exactly:
+finite-time sliding to the sigma band, then exponential at the rate beta_r kappa1 [1/s].
 
 Choice: the exact Euler kinematics (Theta_dot = W Omega) instead of (C2) with Theta_dot = Omega,
 because the cascade commands up to 35 deg tilt where the small-angle form loses ~20 % of gain and
@@ -81,7 +94,9 @@ PP_TILT = 53     # tilt limit [rad]
 PP_AMIN = 54     # minimum specific thrust [m/s^2]
 PP_AMAX = 55     # maximum specific thrust [m/s^2]
 PP_HOVER = 56    # nominal hover thrust [N]
-POSITION_PARAM_SIZE = 57
+PP_RFF_EN = 57   # body-rate feed-forward enabled (0/1)
+PP_RFF_TAU = 58  # body-rate feed-forward low-pass time constant [s]
+POSITION_PARAM_SIZE = 59
 # attitude half
 PA_INERTIA = 51  # nominal Ixx, Iyy, Izz [kg m^2]
 PA_WN = 54       # command filter natural frequency [rad/s]
@@ -93,12 +108,16 @@ PA_FMIN = 76     # rotor thrust min [N]
 PA_FMAX = 77     # rotor thrust max [N]
 PA_HOVER = 78    # nominal hover thrust [N]
 PA_TMAX = 79     # collective thrust max [N]
-ATTITUDE_PARAM_SIZE = 80
+PA_RBETA = 80    # rates output: manifold gain beta_r (3)
+PA_RMAX = 83     # rates output: body-rate limits (3) [rad/s]
+ATTITUDE_PARAM_SIZE = 86
 
 # mem layout
 M_INIT = 0                      # 0 at reset -> first call
 M_W = 1                         # position: weights 3 x N_MAX
-POSITION_MEM_SIZE = M_W + 3 * rbf.N_MAX
+M_QPREV = M_W + 3 * rbf.N_MAX   # position: previous commanded quaternion q_d (4)
+M_WFF = M_QPREV + 4             # position: low-passed body rate of q_d (3) [rad/s]
+POSITION_MEM_SIZE = M_WFF + 3
 MA_XF = 1                       # attitude: filter state Theta_d (3)
 MA_VF = 4                       # attitude: filter state Theta_d_dot (3)
 MA_W = 7                        # attitude: weights 3 x N_MAX
@@ -107,6 +126,11 @@ ATTITUDE_MEM_SIZE = MA_W + 3 * rbf.N_MAX
 O_ATT_D0 = L.O_ATT_D.start
 O_FHAT0 = L.O_FHAT.start
 O_S0 = L.O_S.start
+MQ0 = L.Q.start
+SP_Q0 = L.SP_Q.start
+SP_W0 = L.SP_W.start
+SP_WDOT0 = L.SP_WDOT.start
+R_RATE0 = L.R_RATE.start
 
 
 # ---------------------------------------------------------------------------------------------
@@ -163,13 +187,57 @@ def _euler(q0, q1, q2, q3):
     return roll, pitch, yaw
 
 
+FF_DT_MIN = 1e-3
+"""Smallest dt [s] the rate feed-forward differentiates over."""
+
+
+@numba.njit(**JIT)
+def _rate_feedforward(dt, attsp, params, mem):
+    """Write attsp[SP_W]: the low-passed body rate [rad/s, FLU] of the commanded q_d (SP_Q).
+
+    ``omega = 2 Im(conj(q_prev) q_d) / dt`` with q_d's sign flipped when ``q_prev . q_d < 0`` (the
+    shorter rotation: q and -q are one attitude), then ``w += (1 - exp(-dt/tau)) (omega - w)``.
+    First call (mem[M_INIT] == 0) or dt < FF_DT_MIN: no new rate (0 on the first call; a
+    caller whose clock repeated or went back gets the clamped minimum dt, and dividing a real
+    step's rotation by it would spike the rate). The memory
+    is kept up to date while the feed-forward is disabled (SP_W = 0), so enabling it in flight
+    does not start from a stale q_prev.
+    """
+    x, y, z, w = attsp[SP_Q0], attsp[SP_Q0 + 1], attsp[SP_Q0 + 2], attsp[SP_Q0 + 3]
+    if mem[M_INIT] == 0.0:
+        for i in range(3):
+            mem[M_WFF + i] = 0.0
+    else:
+        px, py, pz, pw = mem[M_QPREV], mem[M_QPREV + 1], mem[M_QPREV + 2], mem[M_QPREV + 3]
+        if px * x + py * y + pz * z + pw * w < 0.0:
+            x, y, z, w = -x, -y, -z, -w
+        if dt >= FF_DT_MIN:
+            # vector part of conj(q_prev) * q_d = (omega dt / 2) to first order
+            k = 2.0 / dt
+            a = 1.0 - math.exp(-dt / params[PP_RFF_TAU])
+            om0 = k * (pw * x - px * w - py * z + pz * y)
+            om1 = k * (pw * y - py * w - pz * x + px * z)
+            om2 = k * (pw * z - pz * w - px * y + py * x)
+            mem[M_WFF] += a * (om0 - mem[M_WFF])
+            mem[M_WFF + 1] += a * (om1 - mem[M_WFF + 1])
+            mem[M_WFF + 2] += a * (om2 - mem[M_WFF + 2])
+    mem[M_QPREV] = x
+    mem[M_QPREV + 1] = y
+    mem[M_QPREV + 2] = z
+    mem[M_QPREV + 3] = w
+    on = params[PP_RFF_EN] > 0.5
+    for i in range(3):
+        attsp[SP_W0 + i] = mem[M_WFF + i] if on else 0.0
+
+
 @numba.njit(**JIT)
 def position_step(dt, meas, ref, params, mem, attsp, pinfo):
     """Position half of FNTSMC(+RBFNN): writes attsp (12,) and pinfo (11,); see module doc.
 
     dt [s]; meas (14,) P, V, Q, W, ADAPT; ref (18,); params (POSITION_PARAM_SIZE,);
-    mem (POSITION_MEM_SIZE,). Non-finite meas/ref/dt -> SP_VALID = 0, level hover setpoint at
-    the nominal hover thrust, mem untouched.
+    mem (POSITION_MEM_SIZE,). SP_W is the body-rate feed-forward of :func:`_rate_feedforward`,
+    SP_WDOT = 0. Non-finite meas/ref/dt -> SP_VALID = 0, level hover setpoint at the nominal hover
+    thrust, zero rates, mem untouched.
     """
     ok = all_finite(meas) and all_finite(ref) and math.isfinite(dt)
     if not ok:
@@ -177,12 +245,13 @@ def position_step(dt, meas, ref, params, mem, attsp, pinfo):
         if not math.isfinite(yaw):
             yaw = 0.0
         attsp[L.SP_THRUST] = params[PP_HOVER]
-        attsp[1] = 0.0
-        attsp[2] = 0.0
-        attsp[3] = math.sin(0.5 * yaw)
-        attsp[4] = math.cos(0.5 * yaw)
-        for k in range(5, 11):
-            attsp[k] = 0.0
+        attsp[SP_Q0] = 0.0
+        attsp[SP_Q0 + 1] = 0.0
+        attsp[SP_Q0 + 2] = math.sin(0.5 * yaw)
+        attsp[SP_Q0 + 3] = math.cos(0.5 * yaw)
+        for k in range(3):
+            attsp[SP_W0 + k] = 0.0
+            attsp[SP_WDOT0 + k] = 0.0
         attsp[L.SP_VALID] = 0.0
         for k in range(L.PINFO_SIZE):
             pinfo[k] = 0.0
@@ -201,8 +270,9 @@ def position_step(dt, meas, ref, params, mem, attsp, pinfo):
     up = pinfo[L.PI_UP]
     sat = limit_acceleration(up, g, params[PP_TILT], params[PP_AMIN], params[PP_AMAX], up)
     acceleration_to_attsp(up, g, ref[L.RYAW], params[PP_MASS], attsp)
-    for k in range(5, 11):
-        attsp[k] = 0.0
+    _rate_feedforward(dt, attsp, params, mem)
+    for k in range(3):
+        attsp[SP_WDOT0 + k] = 0.0
     attsp[L.SP_VALID] = 1.0
     pinfo[L.PI_SAT] = 1.0 if sat != 0 else 0.0
     # adaptation (after the clamp, so a clamped channel is frozen - P8)
@@ -246,6 +316,80 @@ def _mix_scale(params, t0, t1, t2, b0, b1, b2, b3):
 
 
 @numba.njit(**JIT)
+def _command_filter(dt, rd0, rd1, rd2, params, mem):
+    """Advance the Theta_d command filter (3.5 b) towards the raw desired angles rd [rad].
+
+    Second order (omega_n, zeta), backward-Euler discretisation (stable for any dt); yaw wraps.
+    Updates Theta_d (mem[MA_XF]) and Theta_d_dot (mem[MA_VF]); the first call (mem[M_INIT] == 0)
+    starts at rd with zero rate. Returns Theta_d_ddot (3 scalars) [rad/s^2].
+    """
+    wn = params[PA_WN]
+    ze = params[PA_ZETA]
+    if mem[M_INIT] == 0.0:
+        mem[MA_XF] = rd0
+        mem[MA_XF + 1] = rd1
+        mem[MA_XF + 2] = rd2
+        mem[MA_VF] = 0.0
+        mem[MA_VF + 1] = 0.0
+        mem[MA_VF + 2] = 0.0
+    den = 1.0 + 2.0 * ze * wn * dt + wn * wn * dt * dt
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    for i in range(3):
+        r = rd0 if i == 0 else (rd1 if i == 1 else rd2)
+        x = mem[MA_XF + i]
+        v = mem[MA_VF + i]
+        dx = r - x
+        if i == 2:
+            dx = wrap_pi(dx)
+        v = (v + dt * wn * wn * dx) / den
+        x = x + dt * v
+        dx -= dt * v
+        acc = wn * wn * dx - 2.0 * ze * wn * v
+        if i == 2:
+            x = wrap_pi(x)
+        mem[MA_XF + i] = x
+        mem[MA_VF + i] = v
+        if i == 0:
+            a0 = acc
+        elif i == 1:
+            a1 = acc
+        else:
+            a2 = acc
+    return a0, a1, a2
+
+
+@numba.njit(**JIT)
+def _euler_trig(ph, th):
+    """(sin phi, cos phi, sin theta, cos theta) with cos theta kept >= 0.01 (W^-1 stays finite
+    near +-90 deg pitch)."""
+    cth = math.cos(th)
+    if cth < 1e-2:
+        cth = 1e-2
+    return math.sin(ph), math.cos(ph), math.sin(th), cth
+
+
+@numba.njit(**JIT)
+def _body_rate_of(sph, cph, sth, cth, v0, v1, v2):
+    """Omega = W(Theta)^-1 Theta_dot [rad/s, FLU] of ZYX Euler rates v (the inverse of the exact
+    kinematics Theta_dot = W(Theta) Omega); trig values from :func:`_euler_trig`."""
+    return v0 - sth * v2, cph * v1 + sph * cth * v2, -sph * v1 + cph * cth * v2
+
+
+@numba.njit(**JIT)
+def _thrust_passthrough(thrust, params):
+    """The collective thrust [N] clipped to [4 f_min, T_max] of the nominal vehicle, and whether
+    it was clipped."""
+    tmin = 4.0 * params[PA_FMIN]
+    if thrust > params[PA_TMAX]:
+        return params[PA_TMAX], True
+    if thrust < tmin:
+        return tmin, True
+    return thrust, False
+
+
+@numba.njit(**JIT)
 def attitude_step(dt, meas, attsp, params, mem, out):
     """Attitude half of FNTSMC(+RBFNN): writes out (16,); see module doc.
 
@@ -271,49 +415,10 @@ def attitude_step(dt, meas, attsp, params, mem, out):
     # measured and raw desired Euler angles (ZYX)
     ph, th, ps = _euler(meas[6], meas[7], meas[8], meas[9])
     rd0, rd1, rd2 = _euler(attsp[1], attsp[2], attsp[3], attsp[4])
-    # command filter (3.5 b), backward-Euler discretisation (stable for any dt)
-    wn = params[PA_WN]
-    ze = params[PA_ZETA]
-    if mem[M_INIT] == 0.0:
-        mem[MA_XF] = rd0
-        mem[MA_XF + 1] = rd1
-        mem[MA_XF + 2] = rd2
-        mem[MA_VF] = 0.0
-        mem[MA_VF + 1] = 0.0
-        mem[MA_VF + 2] = 0.0
-    den = 1.0 + 2.0 * ze * wn * dt + wn * wn * dt * dt
-    # desired angle, rate, acceleration per axis -> out[O_ATT_D], out[O_FHAT] reused as scratch
-    # for rate; acceleration kept in locals
-    a0 = 0.0
-    a1 = 0.0
-    a2 = 0.0
-    for i in range(3):
-        r = rd0 if i == 0 else (rd1 if i == 1 else rd2)
-        x = mem[MA_XF + i]
-        v = mem[MA_VF + i]
-        dx = r - x
-        if i == 2:
-            dx = wrap_pi(dx)
-        v = (v + dt * wn * wn * dx) / den
-        x = x + dt * v
-        dx -= dt * v
-        acc = wn * wn * dx - 2.0 * ze * wn * v
-        if i == 2:
-            x = wrap_pi(x)
-        mem[MA_XF + i] = x
-        mem[MA_VF + i] = v
-        if i == 0:
-            a0 = acc
-        elif i == 1:
-            a1 = acc
-        else:
-            a2 = acc
+    a0, a1, a2 = _command_filter(dt, rd0, rd1, rd2, params, mem)
     # exact Euler kinematics Theta_dot = W(Theta) Omega
     p, q, rr = meas[10], meas[11], meas[12]
-    sph, cph = math.sin(ph), math.cos(ph)
-    sth, cth = math.sin(th), math.cos(th)
-    if cth < 1e-2:
-        cth = 1e-2
+    sph, cph, sth, cth = _euler_trig(ph, th)
     tth = sth / cth
     phd = p + sph * tth * q + cph * tth * rr
     thd = cph * q - sph * rr
@@ -347,12 +452,7 @@ def attitude_step(dt, meas, attsp, params, mem, out):
         else:
             u2 = u
     # tau = I W^-1 (u - W_dot Omega) + Omega x I Omega
-    v0 = u0 - wd0
-    v1 = u1 - wd1
-    v2 = u2 - wd2
-    om0 = v0 - sth * v2
-    om1 = cph * v1 + sph * cth * v2
-    om2 = -sph * v1 + cph * cth * v2
+    om0, om1, om2 = _body_rate_of(sph, cph, sth, cth, u0 - wd0, u1 - wd1, u2 - wd2)
     ix, iy, iz = params[PA_INERTIA], params[PA_INERTIA + 1], params[PA_INERTIA + 2]
     t0 = ix * om0 + (iz - iy) * q * rr
     t1 = iy * om1 + (ix - iz) * rr * p
@@ -371,13 +471,8 @@ def attitude_step(dt, meas, attsp, params, mem, out):
         satmask |= 4
     # thrust passthrough (clipped to the nominal collective range) and mixer feasibility:
     # rotor thrusts f = Ainv [T, tau] within [fmin, fmax]; roll/pitch keep priority over yaw
-    thrust = attsp[L.SP_THRUST]
-    tmin = 4.0 * params[PA_FMIN]
-    if thrust > params[PA_TMAX]:
-        thrust = params[PA_TMAX]
-        satmask |= 8
-    elif thrust < tmin:
-        thrust = tmin
+    thrust, clipped = _thrust_passthrough(attsp[L.SP_THRUST], params)
+    if clipped:
         satmask |= 8
     b0 = params[PA_AINV + 0] * thrust
     b1 = params[PA_AINV + 4] * thrust
@@ -419,6 +514,64 @@ def attitude_step(dt, meas, attsp, params, mem, out):
         else:
             w2 += rbf.norm2(n, mem, off)
     out[L.O_WNORM] = math.sqrt(w2)
+    mem[M_INIT] = 1.0
+
+
+@numba.njit(**JIT)
+def attitude_rates_step(dt, meas, attsp, params, mem, rout):
+    """Rates output of the attitude half, for an autopilot's rate loop: writes rout (6,).
+
+    dt [s]; meas (14,); attsp (12,); params (ATTITUDE_PARAM_SIZE,); mem (ATTITUDE_MEM_SIZE,),
+    shared with :func:`attitude_step` (switching outputs keeps the command filter). The command
+    filter gives Theta_d, Theta_d_dot; ``e = Theta - Theta_d`` (yaw wrapped);
+    ``Theta_dot_cmd = Theta_d_dot - beta_r theta(e)`` puts the attitude on s = 0 of eq. (8);
+    ``R_RATE = W(Theta)^-1 Theta_dot_cmd`` [rad/s, FLU] clipped to +-rate_max per axis;
+    ``R_THRUST`` = SP_THRUST clipped to [4 f_min, T_max] [N]; R_SAT when either was clipped.
+
+    The RBFNN is neither evaluated nor trained: it estimates an acceleration-level disturbance
+    (rad/s^2) that only a torque can cancel, and below this output the autopilot's rate loop
+    (PID with integrator) rejects that disturbance itself. An attsp flagged invalid (finite) is
+    executed with R_VALID = 0. Non-finite meas/attsp/dt -> R_VALID = 0, zero rates, nominal hover
+    thrust, mem untouched.
+    """
+    if not (all_finite(meas) and all_finite(attsp) and math.isfinite(dt)):
+        for k in range(L.RATES_OUT_SIZE):
+            rout[k] = 0.0
+        rout[L.R_THRUST] = params[PA_HOVER]
+        return
+    ph, th, ps = _euler(meas[MQ0], meas[MQ0 + 1], meas[MQ0 + 2], meas[MQ0 + 3])
+    rd0, rd1, rd2 = _euler(attsp[SP_Q0], attsp[SP_Q0 + 1], attsp[SP_Q0 + 2], attsp[SP_Q0 + 3])
+    _command_filter(dt, rd0, rd1, rd2, params, mem)
+    v0 = 0.0
+    v1 = 0.0
+    v2 = 0.0
+    for i in range(3):
+        e = (ph if i == 0 else (th if i == 1 else ps)) - mem[MA_XF + i]
+        if i == 2:
+            e = wrap_pi(e)
+        th_e = theta_k(e, params[K_ALPHA + i], params[K_SIGMA + i], params[K_KAP1 + i],
+                       params[K_KAP2 + i])
+        v = mem[MA_VF + i] - params[PA_RBETA + i] * th_e
+        if i == 0:
+            v0 = v
+        elif i == 1:
+            v1 = v
+        else:
+            v2 = v
+    sph, cph, sth, cth = _euler_trig(ph, th)
+    om0, om1, om2 = _body_rate_of(sph, cph, sth, cth, v0, v1, v2)
+    sat = False
+    for i in range(3):
+        om = om0 if i == 0 else (om1 if i == 1 else om2)
+        lim = params[PA_RMAX + i]
+        if om > lim or om < -lim:
+            om = lim if om > 0.0 else -lim
+            sat = True
+        rout[R_RATE0 + i] = om
+    thrust, clipped = _thrust_passthrough(attsp[L.SP_THRUST], params)
+    rout[L.R_THRUST] = thrust
+    rout[L.R_VALID] = 1.0 if attsp[L.SP_VALID] > 0.5 else 0.0
+    rout[L.R_SAT] = 1.0 if (sat or clipped) else 0.0
     mem[M_INIT] = 1.0
 
 
@@ -475,6 +628,11 @@ def _rbfnn_group(unit, angle):
 POSITION_GROUPS = {
     'fntsmc': _fntsmc_group('position', 'm/s^2', False),
     'rbfnn': _rbfnn_group('m/s^2', False),
+    'rate_feedforward': GainGroup('rate_feedforward', (
+        GainSpec('enabled', 0.0, 1.0, 'write the body rate of the commanded attitude as the SP_W '
+                 'feed-forward (1) or zeros (0)', integer=True),
+        GainSpec('tau', 0.0, 1.0, 'low-pass time constant of that body rate [s]', low_open=True),
+    )),
     'limits': GainGroup('limits', (
         GainSpec('tilt_max', 0.0, 1.4, 'maximum tilt of the thrust vector from vertical [rad]',
                  low_open=True),
@@ -498,6 +656,13 @@ ATTITUDE_GROUPS = {
     'limits': GainGroup('limits', (
         GainSpec('torque', 0.0, 1.0, 'torque limit per axis [roll, pitch, yaw], fraction of the '
                  'nominal vehicle torque_max() [-]', size=3, low_open=True),
+    )),
+    'rate_output': GainGroup('rate_output', (
+        GainSpec('beta', 0.0, _BIG, 'manifold gain beta_r of the rates output, Theta_dot_cmd = '
+                 'Theta_d_dot - beta_r theta(e), per axis [roll, pitch, yaw] [rad^(1-alpha)/s]',
+                 size=3, low_open=True),
+        GainSpec('rate_max', 0.0, 50.0, 'body-rate command limit of the rates output per axis '
+                 '[rad/s]', size=3, low_open=True),
     )),
 }
 """Attitude-half gain groups (3-vectors per axis [roll, pitch, yaw])."""
@@ -590,6 +755,8 @@ def pack_position(gains, vehicle):
     p[PP_AMIN] = lim['thrust_min'] * vehicle.thrust_max / m
     p[PP_AMAX] = lim['thrust_max'] * vehicle.thrust_max / m
     p[PP_HOVER] = vehicle.hover_thrust
+    p[PP_RFF_EN] = float(gains['rate_feedforward']['enabled'])
+    p[PP_RFF_TAU] = gains['rate_feedforward']['tau']
     if not (p[PP_AMIN] < g < p[PP_AMAX]):
         msg = (f'position.limits.thrust_min/thrust_max ({lim["thrust_min"]:g}, '
                f'{lim["thrust_max"]:g} of {vehicle.thrust_max:.3g} N) must bracket the nominal '
@@ -614,14 +781,18 @@ def pack_attitude(gains, vehicle):
     p[PA_FMAX] = vehicle.rotor_thrust_max
     p[PA_HOVER] = vehicle.hover_thrust
     p[PA_TMAX] = vehicle.thrust_max
+    p[PA_RBETA:PA_RBETA + 3] = gains['rate_output']['beta']
+    p[PA_RMAX:PA_RMAX + 3] = gains['rate_output']['rate_max']
     return p
 
 
 def position_info(mem, params):
-    """Readable view of a position mem: {'init', 'weights' (3, N)} (copies)."""
+    """Readable view of a position mem: {'init', 'weights' (3, N), 'body_rate_ff' (3,) [rad/s]}
+    (copies)."""
     n = int(params[R_N])
     w = np.array([mem[M_W + i * rbf.N_MAX: M_W + i * rbf.N_MAX + n] for i in range(3)])
-    return {'init': bool(mem[M_INIT]), 'weights': w}
+    return {'init': bool(mem[M_INIT]), 'weights': w,
+            'body_rate_ff': mem[M_WFF:M_WFF + 3].copy()}
 
 
 def attitude_info(mem, params):

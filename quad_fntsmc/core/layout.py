@@ -35,6 +35,11 @@ Controller output ``out`` (``OUT_SIZE``)
     command was clipped to the vehicle's limits, ``O_ATT_D`` desired roll, pitch, yaw [rad]
     (ZYX Euler, ENU/FLU), ``O_FHAT`` attitude-channel disturbance estimate [rad/s^2],
     ``O_S`` attitude sliding variable (3,), ``O_WNORM`` norm of the attitude networks' weights.
+
+Rates output ``rout`` (``RATES_OUT_SIZE``) - attitude half -> an autopilot's rate loop
+    ``R_THRUST`` collective thrust [N] along body +z, ``R_RATE`` body-rate command [rad/s] FLU,
+    ``R_VALID`` 1.0 when the command is executable, ``R_SAT`` 1.0 when the thrust or a rate was
+    clipped to its limit.
 """
 
 # plant state
@@ -86,3 +91,10 @@ O_FHAT = slice(9, 12)
 O_S = slice(12, 15)
 O_WNORM = 15
 OUT_SIZE = 16
+
+# rates output
+R_THRUST = 0
+R_RATE = slice(1, 4)
+R_VALID = 4
+R_SAT = 5
+RATES_OUT_SIZE = 6

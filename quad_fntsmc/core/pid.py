@@ -22,6 +22,8 @@ Attitude half (PX4 ``AttitudeControl::update`` + ``RateControl::update``)
     like PX4's IMU_DGYRO_CUTOFF), the integrator gain is faded as PX4 does for large rate errors
     (factor ``max(0, 1 - (e/400 deg/s)^2)``), clamped to ``int_lim``, and stops growing in the
     direction of a saturated torque. ``torque = J alpha (+ w x J w if gyro_comp)``, clipped.
+Rates output (:func:`attitude_rates_step`, for an autopilot's rate loop)
+    the same clamped body-rate setpoint (:func:`rate_setpoint`) and the thrust, without the PID.
 
 All gains are per unit mass / inertia (accelerations), so one set flies any vehicle given its nominal
 :class:`~quad_fntsmc.core.vehicle.VehicleParams`. Defaults: ``config/gains_pid.yaml``.
@@ -435,30 +437,37 @@ def attitude_rate_setpoint(q, qd, kp, yaw_w, out):
 
 
 @numba.njit(**JIT)
-def attitude_step(dt, meas, attsp, params, mem, out):
-    """One attitude + rate tick: writes out (16,); updates mem (10,)."""
-    hover = params[AP_HOVER]
-    if not (all_finite(meas) and all_finite(attsp) and math.isfinite(dt)):
-        safe_output(hover, out)
-        return
-    first = mem[AM_INIT] == 0.0
-    adapt = meas[L.ADAPT] != 0.0
-    dt_ok = dt > 0.0
+def rate_setpoint(meas, attsp, params, qd, rsp):
+    """PX4 attitude P + SP_W feed-forward, clamped to the rate limits: writes rsp (3,) [rad/s].
+
+    The rate setpoint :func:`attitude_step` gives its rate PID and :func:`attitude_rates_step`
+    gives an autopilot. meas (14,), attsp (12,) finite; writes the normalised SP_Q into qd (4,).
+    """
     q = np.empty(4)
-    qd = np.empty(4)
     for i in range(4):
-        q[i] = meas[6 + i]
+        q[i] = meas[L.Q.start + i]
         qd[i] = attsp[L.SP_Q.start + i]
     _qnormalize(q)
     _qnormalize(qd)
-    w = meas[10:13]
-
-    rsp = np.empty(3)
     attitude_rate_setpoint(q, qd, params[AP_KP:AP_KP + 3], params[AP_YAWW], rsp)
     for i in range(3):
         rsp[i] = clamp(rsp[i] + attsp[L.SP_W.start + i], -params[AP_RMAX + i],
                        params[AP_RMAX + i])
 
+
+@numba.njit(**JIT)
+def rate_control(dt, meas, rsp, attsp, params, mem, out):
+    """PX4 RateControl (see module doc) towards the rate setpoint rsp (3,) [rad/s] + thrust.
+
+    Writes out (16,) (O_ATT_D left 0), updates mem (10,); thrust = SP_THRUST clipped to
+    [0, T_max], O_VALID from SP_VALID. Returns False (safe output, mem untouched) when the result
+    is not finite. meas, rsp, attsp finite (the caller checks).
+    """
+    hover = params[AP_HOVER]
+    first = mem[AM_INIT] == 0.0
+    adapt = meas[L.ADAPT] != 0.0
+    dt_ok = dt > 0.0
+    w = meas[L.W]
     wdot = np.empty(3)
     integ = np.empty(3)
     for i in range(3):
@@ -514,7 +523,7 @@ def attitude_step(dt, meas, attsp, params, mem, out):
 
     if not (all_finite(tau) and all_finite(integ) and all_finite(wdot) and math.isfinite(thrust)):
         safe_output(hover, out)
-        return
+        return False
     out[:] = 0.0
     out[L.O_THRUST] = thrust
     for i in range(3):
@@ -522,16 +531,60 @@ def attitude_step(dt, meas, attsp, params, mem, out):
         out[L.O_FHAT.start + i] = -integ[i]
     out[L.O_VALID] = 1.0 if attsp[L.SP_VALID] != 0.0 else 0.0   # still tracks a safe setpoint
     out[L.O_SAT] = satflag
-    quat_to_euler(qd, out[L.O_ATT_D])
 
     mem[AM_INIT] = 1.0
     for i in range(3):
         mem[AM_INT + i] = integ[i]
         mem[AM_WPREV + i] = w[i]
         mem[AM_WDOT + i] = wdot[i]
+    return True
+
+
+@numba.njit(**JIT)
+def attitude_step(dt, meas, attsp, params, mem, out):
+    """One attitude + rate tick: writes out (16,); updates mem (10,)."""
+    if not (all_finite(meas) and all_finite(attsp) and math.isfinite(dt)):
+        safe_output(params[AP_HOVER], out)
+        return
+    qd = np.empty(4)
+    rsp = np.empty(3)
+    rate_setpoint(meas, attsp, params, qd, rsp)
+    if rate_control(dt, meas, rsp, attsp, params, mem, out):
+        quat_to_euler(qd, out[L.O_ATT_D])
+
+
+@numba.njit(**JIT)
+def attitude_rates_step(dt, meas, attsp, params, mem, rout):
+    """Rates output for an autopilot's rate loop: writes rout (6,) = the rsp of attitude_step.
+
+    R_RATE = :func:`rate_setpoint` [rad/s, FLU] (R_SAT when a rate limit clipped it);
+    R_THRUST = SP_THRUST clipped to [0, T_max] [N]; R_VALID from SP_VALID. Stateless: mem is
+    not used (the rate PID is the autopilot's). Non-finite meas/attsp/dt -> R_VALID = 0, zero
+    rates, nominal hover thrust.
+    """
+    for k in range(L.RATES_OUT_SIZE):
+        rout[k] = 0.0
+    if not (all_finite(meas) and all_finite(attsp) and math.isfinite(dt)):
+        rout[L.R_THRUST] = params[AP_HOVER]
+        return
+    qd = np.empty(4)
+    rsp = np.empty(3)
+    rate_setpoint(meas, attsp, params, qd, rsp)
+    sat = False
+    for i in range(3):
+        rout[L.R_RATE.start + i] = rsp[i]
+        if abs(rsp[i]) >= params[AP_RMAX + i]:
+            sat = True
+    thrust = attsp[L.SP_THRUST]
+    if thrust > params[AP_FMAX] or thrust < 0.0:
+        thrust = clamp(thrust, 0.0, params[AP_FMAX])
+        sat = True
+    rout[L.R_THRUST] = thrust
+    rout[L.R_VALID] = 1.0 if attsp[L.SP_VALID] != 0.0 else 0.0
+    rout[L.R_SAT] = 1.0 if sat else 0.0
 
 
 __all__ = ['POSITION_GROUPS', 'ATTITUDE_GROUPS', 'POSITION_MEM_SIZE', 'ATTITUDE_MEM_SIZE',
            'POSITION_PARAM_SIZE', 'ATTITUDE_PARAM_SIZE', 'pack_position', 'pack_attitude',
-           'position_step', 'attitude_step', 'bodyz_to_attitude', 'attitude_rate_setpoint',
-           'GRAVITY']
+           'position_step', 'attitude_step', 'attitude_rates_step', 'rate_setpoint',
+           'rate_control', 'bodyz_to_attitude', 'attitude_rate_setpoint', 'GRAVITY']

@@ -356,7 +356,9 @@ class Plant:
     ``step(thrust, torque, duration)`` mixes the wrench into rotor-speed commands (true vehicle,
     per-rotor limits) and integrates ``duration`` seconds at ``physics_rate_hz``;
     ``measure()`` returns the noisy state the controllers see (noise index = number of
-    ``step`` calls, as in :func:`run`, so a lockstep graph sees the same noise).
+    ``step`` calls, as in :func:`run`, so a lockstep graph sees the same noise). ``step`` is
+    :meth:`mix` + :meth:`advance` + :meth:`end_step`; an inner loop that mixes at its own ticks
+    within one step (:class:`~quad_fntsmc.core.autopilot.InnerLoopPlant`) calls those parts.
     """
 
     def __init__(self, vehicle=None, disturbance=None, noise=None, seed=0,
@@ -386,6 +388,10 @@ class Plant:
         self.steps = 0
         self.saturated = False
 
+    def physics_count(self, duration):
+        """Physics steps [-] that one ``step(..., duration)`` call integrates (at least 1)."""
+        return max(int(round(duration / self.dt)), 1)
+
     def step(self, thrust, torque, duration):
         """Apply thrust [N] and torque [N m] (body FLU) for ``duration`` [s]; returns sat bits."""
         thrust = float(thrust)
@@ -393,14 +399,29 @@ class Plant:
         if not math.isfinite(thrust + sum(torque.tolist())):    # any NaN / inf (one float sum)
             msg = 'Plant.step: thrust and torque must be finite'
             raise ConfigError(msg)
-        n = max(int(round(duration / self.dt)), 1)
-        sat = dynamics.mix(self._veh, thrust, torque, self._omega)
+        n = self.physics_count(duration)
+        sat = self.mix(thrust, torque)
+        self.advance(n)
+        self.end_step(sat)
+        return sat
+
+    # lower level: what step() is made of (an inner loop mixes several times within one step)
+    def mix(self, thrust, torque):
+        """Mix thrust [N] and torque (3,) [N m] (body FLU, finite) into the rotor-speed commands
+        held by :meth:`advance`; returns the mixer's sat bits (``dynamics.MIX_*``)."""
+        return dynamics.mix(self._veh, thrust, torque, self._omega)
+
+    def advance(self, n):
+        """Integrate ``n`` physics steps with the held rotor commands (``t`` advances; it is
+        not a step call: ``steps`` and the noise index do not)."""
         _advance(self.x, self._veh, self._omega, self._dist, self.t, self.dt, n, self._work)
         self.physics_steps += n
         self.t = self.physics_steps * self.dt     # k * dt, as in simulate_one (no drift)
+
+    def end_step(self, sat):
+        """Count one step call (the noise index of :meth:`measure`) and record its sat bits."""
         self.steps += 1
         self.saturated = sat != 0
-        return sat
 
     @property
     def state(self):

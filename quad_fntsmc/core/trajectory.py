@@ -356,35 +356,54 @@ class _Periodic(_Base):
         return _stack(tau.size, d, psi + yaw, rate, acc)
 
 
+def _warp_table() -> NDArray[np.float64]:
+    """(11, 5): column 0 holds the u^j coefficients of the smoothstep's integral, columns 1..4
+    those of the smoothstep and its first three derivatives (one Horner pass evaluates all)."""
+    table = np.zeros((11, _NDER))
+    table[:, 0] = _SMOOTH9_INTEGRAL
+    table[:10, 1:] = _SMOOTH9[:_NDER - 1].T
+    return table
+
+
+_WARP = _warp_table()
+
+
 def _time_warp(tau: NDArray[np.float64], ramp: float) -> NDArray[np.float64]:
     """Warped time s(tau) and its 4 derivatives, shape (n, 5): ds/dtau rises from 0 to 1 over
     [0, ramp] along the degree-9 smoothstep (so a periodic path starts from rest, snap-smooth),
     then s = tau - ramp / 2 (the smoothstep integrates to 1/2)."""
-    u = np.clip(tau / ramp, 0.0, 1.0)
-    smooth = _smoothstep9(u)                      # ds/dtau as a function of u, and d/du of it
-    integral = np.polynomial.polynomial.polyval(u, _SMOOTH9_INTEGRAL)
-    out = np.empty((tau.size, _NDER))
-    out[:, 0] = ramp * integral
-    out[:, 1:] = smooth[:, :_NDER - 1] / ramp ** np.arange(_NDER - 1)
+    u = np.minimum(tau / ramp, 1.0)[:, None]
+    out = np.zeros((tau.size, _NDER))
+    for coef in _WARP[::-1]:      # Horner, elementwise: identical for any len(tau)
+        out = out * u + coef
+    out *= _WARP_SCALE(ramp)
     late = tau > ramp
-    out[late, 0] = tau[late] - 0.5 * ramp
-    out[late, 1], out[late, 2:] = 1.0, 0.0
+    if late.any():
+        out[late] = (0.0, 1.0, 0.0, 0.0, 0.0)
+        out[late, 0] = tau[late] - 0.5 * ramp
     return out
+
+
+def _WARP_SCALE(ramp: float) -> NDArray[np.float64]:
+    """Scale of the warp columns: s = ramp * integral, then d^k s/dtau^k = S^(k-1)(u) / ramp^(k-1)."""
+    return np.array([ramp, 1.0, 1.0 / ramp, ramp ** -2, ramp ** -3])
 
 
 def _chain(d: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
     """Derivatives of f(s(tau)) from those of f at s, ``d`` (n, 5, 3), and of s, ``w`` (n, 5)
-    (Faa di Bruno up to the fourth order)."""
-    w1, w2, w3, w4 = (w[:, k, None] for k in range(1, _NDER))
-    f1, f2, f3, f4 = (d[:, k] for k in range(1, _NDER))
-    out = np.empty_like(d)
-    out[:, 0] = d[:, 0]
-    out[:, 1] = f1 * w1
-    out[:, 2] = f2 * w1 ** 2 + f1 * w2
-    out[:, 3] = f3 * w1 ** 3 + 3.0 * f2 * w1 * w2 + f1 * w3
-    out[:, 4] = (f4 * w1 ** 4 + 6.0 * f3 * w1 ** 2 * w2 + f2 * (3.0 * w2 ** 2 + 4.0 * w1 * w3)
-                 + f1 * w4)
-    return out
+    (Faa di Bruno up to the fourth order, as one (n, 5, 5) matrix applied to ``d``; summed
+    elementwise, so a sample is the same alone or in a batch)."""
+    w1, w2, w3 = w[:, 1], w[:, 2], w[:, 3]
+    b = np.zeros((w.shape[0], _NDER, _NDER))
+    b[:, 0, 0] = 1.0
+    b[:, 1:, 1] = w[:, 1:]
+    b[:, 2, 2] = w1 * w1
+    b[:, 3, 2] = 3.0 * w1 * w2
+    b[:, 3, 3] = w1 * w1 * w1
+    b[:, 4, 2] = 3.0 * w2 * w2 + 4.0 * w1 * w3
+    b[:, 4, 3] = 6.0 * w1 * w1 * w2
+    b[:, 4, 4] = b[:, 2, 2] * b[:, 2, 2]
+    return (b[:, :, :, None] * d[:, None, :, :]).sum(axis=2)   # elementwise, not BLAS
 
 
 def _circle_terms(self: _Periodic, o: str, radius: Any, omega: Any, phase: Any) -> None:

@@ -104,6 +104,18 @@ class Reference:
         r[L.RYAW_ACC] = self.yaw_acc
         return r
 
+    def advanced(self, dt):
+        """The sample carried ``dt`` [s] forward (or back) along its own derivatives (Taylor to
+        the snap; yaw wrapped): a consumer whose clock falls between two samples evaluates the
+        reference at its own time instead of jumping a sample period at a time."""
+        p, v, a, j, s = self.position, self.velocity, self.acceleration, self.jerk, self.snap
+        h = dt * dt
+        yaw = self.yaw + self.yaw_rate * dt + 0.5 * self.yaw_acc * h
+        return Reference(p + dt * (v + dt / 2 * (a + dt / 3 * (j + dt / 4 * s))),
+                         v + dt * (a + dt / 2 * (j + dt / 3 * s)), a + dt * (j + dt / 2 * s),
+                         j + dt * s, s, (yaw + np.pi) % (2 * np.pi) - np.pi,
+                         self.yaw_rate + self.yaw_acc * dt, self.yaw_acc)
+
     @classmethod
     def from_array(cls, r):
         """From a kernel reference array (e.g. ``trajectory.sample(t)``)."""
@@ -214,3 +226,35 @@ class Command:
         return cls(float(o[L.O_THRUST]), o[L.O_TORQUE].copy(), bool(o[L.O_VALID] > 0.5),
                    bool(o[L.O_SAT] > 0.5), o[L.O_ATT_D].copy(), o[L.O_FHAT].copy(),
                    o[L.O_S].copy(), float(o[L.O_WNORM]))
+
+
+@dataclass(frozen=True)
+class RatesCommand:
+    """Attitude half -> an autopilot's rate loop: thrust and body-rate command.
+
+    Attributes:
+        thrust: collective thrust [N] along body +z (FLU).
+        body_rate: body-rate command (3,) [rad/s] FLU.
+        valid: False when the inputs were invalid (NaN/inf); the thrust is then the nominal
+            hover thrust, the rates are zero and the caller must fail safe.
+        saturated: the thrust or a rate was clipped to its limit.
+    """
+
+    thrust: float
+    body_rate: np.ndarray
+    valid: bool
+    saturated: bool = False
+
+    def __post_init__(self):
+        """Normalise field types."""
+        object.__setattr__(self, 'thrust', float(self.thrust))
+        object.__setattr__(self, 'body_rate', _vec(self.body_rate, 3))
+        object.__setattr__(self, 'valid', bool(self.valid))
+        object.__setattr__(self, 'saturated', bool(self.saturated))
+
+    @classmethod
+    def from_array(cls, r):
+        """From a kernel rates-output array (layout.RATES_OUT_SIZE)."""
+        r = np.asarray(r, dtype=np.float64)
+        return cls(float(r[L.R_THRUST]), r[L.R_RATE].copy(), bool(r[L.R_VALID] > 0.5),
+                   bool(r[L.R_SAT] > 0.5))

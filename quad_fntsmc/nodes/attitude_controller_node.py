@@ -39,20 +39,13 @@ class AttitudeControllerNode(ControllerNode):
     FRAME = C.BODY_FRAME
     INPUT = ('attitude_setpoint', 'setpoint')
     MODES = M
+    TRIGGER = 'odom'
 
     def __init__(self):
         super().__init__('attitude_controller')
         self.sp = None
-        self.last_run_ns = self.last_stamp_ns = None
 
     def _declare_extra(self):
-        self.trigger = declare(self, 'trigger', 'odom', "real time: run the loop on each "
-                               "odometry message ('odom', at most rate_hz; the rate_hz timer "
-                               "takes over when odometry stops, for the failsafes) or on the "
-                               "rate_hz timer ('timer'); lockstep: every step", read_only=True)
-        if self.trigger not in ('odom', 'timer'):
-            msg = f"trigger: {self.trigger!r} is not one of ['odom', 'timer']"
-            raise ConfigError(msg)
         self.output = declare(self, 'output', 'wrench', "what the loop commands: 'wrench' "
                               "(thrust + torque on wrench_cmd, for the plant's mixer) or 'rates' "
                               '(body rates + thrust on rates_cmd, for an autopilot rate loop)',
@@ -70,16 +63,8 @@ class AttitudeControllerNode(ControllerNode):
         self.odom_wd.feed(self.clock.now())
         if self.lockstep:
             self._lockstep(self.odoms, stamp, state)
-        elif self.trigger == 'odom':
-            # as PX4's rate loop runs on each gyro sample: the wrench answers this odometry
-            # (stamped with it) instead of waiting up to a period for the timer
-            # (rate-limited on the odometry stamps, which keep the plant's spacing when the
-            # delivery bunches up)
-            since = None if self.last_stamp_ns is None else stamp - self.last_stamp_ns
-            if since is None or since < 0 or since >= 0.75 * self.period_ns:  # < 0: source reset
-                now = self.get_clock().now().nanoseconds
-                self.last_run_ns, self.last_stamp_ns = now, stamp
-                self._step(now * 1e-9, stamp, state, self.sp)
+        elif self._run_on_odom(stamp):
+            self._step(self.last_run_ns * 1e-9, stamp, state, self.sp)
 
     def _on_input(self, buf):
         stamp, held = decode_input(self, C.setpoint_from_cdr, buf)
@@ -101,11 +86,8 @@ class AttitudeControllerNode(ControllerNode):
 
     def _on_timer(self):
         ns = self.get_clock().now().nanoseconds
-        if self.trigger == 'odom' and self.last_run_ns is not None and \
-                ns - self.last_run_ns < 1.5 * self.period_ns:
-            return      # odometry drives the loop; the timer only runs it when odometry stops
-        self.last_run_ns = ns
-        self._step(ns * 1e-9, ns, self.state, self.sp)
+        if self._timer_due(ns):
+            self._step(ns * 1e-9, ns, self.state, self.sp)
 
     # ----- loop ------------------------------------------------------------------------------
     def _update_mode(self):

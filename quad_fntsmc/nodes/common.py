@@ -10,10 +10,11 @@ from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException
+from rclpy.task import Future
 from std_msgs.msg import Float64
 
 from quad_fntsmc.core.scenarios import SCENARIO_NAMES, get_scenario
-from quad_fntsmc.errors import ConfigError
+from quad_fntsmc.errors import ConfigError, LinkError
 from quad_fntsmc.nodes import conversions as C, qos
 from quad_fntsmc.nodes.cdr import CdrError
 from quad_fntsmc.nodes.params import declare
@@ -126,6 +127,26 @@ def remember(cache, stamp_ns, msg, size):
         cache.pop(min(cache))
 
 
+async def in_thread(node, function, *args):
+    """Await ``function(*args)`` run in a daemon thread: a service callback (``async def``) that
+    has to wait, e.g. for an autopilot's COMMAND_ACK, leaves the node's executor free for its
+    streams meanwhile. (rclpy's MultiThreadedExecutor would do that too, but in the MAVLink plant
+    it held the GIL so long that the link's receive thread went 60-150 ms without reading,
+    against 26-29 ms on this executor.)"""
+    future = Future()
+    executor = node.executor
+
+    def work():
+        try:
+            future.set_result(function(*args))
+        except Exception as exc:            # noqa: BLE001 - handed to the awaiting callback
+            future.set_exception(exc)
+        if executor is not None:
+            executor.wake()
+    threading.Thread(target=work, name=f'service-{function.__name__}', daemon=True).start()
+    return await future
+
+
 def wall_timer(node, period_s, callback):
     """A timer on the steady (wall) clock, independent of use_sim_time."""
     return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -136,6 +157,7 @@ def make_executor():
 
     ``QUAD_FNTSMC_EXECUTOR=single`` selects rclpy's SingleThreadedExecutor, ``events`` rclpy's
     experimental EventsExecutor (in Jazzy it stalled the lockstep graph and ignored SIGTERM here).
+    A service that must wait (on an autopilot) awaits :func:`in_thread` instead of blocking.
     """
     choice = os.environ.get('QUAD_FNTSMC_EXECUTOR', '')
     if choice == 'events':
@@ -181,6 +203,9 @@ def run(node_cls, args=None):
         pass
     except ConfigError as exc:
         print(f'[{node_cls.__name__}] configuration error: {exc}', file=sys.stderr, flush=True)
+        code = 1
+    except LinkError as exc:
+        print(f'[{node_cls.__name__}] link error: {exc}', file=sys.stderr, flush=True)
         code = 1
     except rclpy.exceptions.ParameterException as exc:
         print(f'[{node_cls.__name__}] parameter error: {exc}', file=sys.stderr, flush=True)

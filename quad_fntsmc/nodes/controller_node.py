@@ -14,6 +14,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from quad_fntsmc.core.controllers import CONTROLLER_NAMES
 from quad_fntsmc.core.vehicle import VehicleParams
+from quad_fntsmc.errors import ConfigError
 from quad_fntsmc.nodes import diagnostics as D, qos
 from quad_fntsmc.nodes.common import (CACHE, DIAGNOSTICS_PERIOD_S, SideStreams, declare_common,
                                       remember, wall_timer)
@@ -52,6 +53,7 @@ class ControllerNode(Node):
     FRAME = None            # frame of the side streams
     INPUT = None            # (topic, name): name gives <name>_timeout_s and <name>_age_s
     MODES = None            # the failsafe-mode enum (its NOMINAL is the initial mode)
+    TRIGGER = 'timer'       # default of the ``trigger`` parameter
 
     def __init__(self, node_name):
         super().__init__(node_name)
@@ -62,6 +64,14 @@ class ControllerNode(Node):
         self.rate_hz = declare(self, 'rate_hz', getattr(scenario, attr) if scenario else default,
                                text, 1.0, rate_max, read_only=True)
         self.period_ns = int(round(1e9 / self.rate_hz))
+        self.trigger = declare(self, 'trigger', self.TRIGGER, "real time: run the loop on each "
+                               "odometry message ('odom', at most rate_hz; the rate_hz timer "
+                               "takes over when odometry stops, for the failsafes) or on the "
+                               "rate_hz timer ('timer'); lockstep: on the steps", read_only=True)
+        if self.trigger not in ('odom', 'timer'):
+            msg = f"trigger: {self.trigger!r} is not one of ['odom', 'timer']"
+            raise ConfigError(msg)
+        self.last_run_ns = self.last_stamp_ns = None
         self._declare_extra()
         vehicle = declare_vehicle(self, scenario.controller_vehicle if scenario
                                   else VehicleParams())
@@ -117,6 +127,31 @@ class ControllerNode(Node):
 
     def _declare_extra(self):
         """Hook: node-specific parameters (declared before the unknown-override check)."""
+
+    def _run_on_odom(self, stamp):
+        """Real time, ``trigger: odom``: True when this odometry (stamped ``stamp`` [ns]) runs
+        the loop: as PX4's rate loop runs on each gyro sample, the output answers it (stamped
+        with it) instead of waiting up to a period for the timer; rate-limited on the odometry
+        stamps, which keep the source's spacing when the delivery bunches up."""
+        if self.lockstep or self.trigger != 'odom':
+            return False
+        since = None if self.last_stamp_ns is None else stamp - self.last_stamp_ns
+        if since is None or since < 0 or since >= 0.75 * self.period_ns:     # < 0: source reset
+            self.last_run_ns = self.get_clock().now().nanoseconds
+            self.last_stamp_ns = stamp
+            return True
+        return False
+
+    def _timer_due(self, ns):
+        """Real time: True when the ``rate_hz`` timer runs the loop at node time ``ns``: always
+        with ``trigger: timer``; with ``odom`` only once the odometry is stale (older than
+        ``odom_timeout_s``), so the failsafes act when it stops. Between two late samples the
+        loop does not run on the old state: that would give nothing new, and a step stamped with
+        node time between two stamped with the source's time sends the loop's clock back."""
+        if self.trigger == 'odom' and self.odom_wd.fresh(self._now()):
+            return False
+        self.last_run_ns = ns
+        return True
 
     def _input_timeout_s(self):
         return getattr(self.cfg, f'{self.input_name}_timeout_s')

@@ -266,3 +266,23 @@ def vector3_cdr(v, stamp_ns, frame):
 def float64_cdr(value):
     """std_msgs/Float64."""
     return cdr.encode_float64(float(value))
+
+
+# ----- visualisation -------------------------------------------------------------------------
+def path_msg(positions, yaws, times_s, frame):
+    """nav_msgs/Path of positions (n, 3) [m] with yaw-only orientations (n,) [rad], each pose
+    stamped with its time [s]."""
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+    msg = Path()
+    msg.header.frame_id = frame
+    msg.header.stamp = time_msg(float(times_s[0]))
+    for p, yaw, t in zip(positions.tolist(), np.asarray(yaws).tolist(),
+                         np.asarray(times_s).tolist()):
+        pose = PoseStamped()
+        pose.header.frame_id = frame
+        pose.header.stamp = time_msg(t)
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = p
+        pose.pose.orientation.z, pose.pose.orientation.w = math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+        msg.poses.append(pose)
+    return msg

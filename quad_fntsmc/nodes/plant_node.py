@@ -67,6 +67,13 @@ class PlantNode(Node):
         self.create_subscription(msg_type, topic, self._on_command,
                                  qos.stream_subscriber(self.lockstep), raw=True)
         wall_timer(self, DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
+        # the backend connects / starts stepping in the first executor callback, not here: a
+        # constructor never blocks (an autopilot may take its timeout to answer); a failure
+        # there ends the node with the reason (nodes.common.run)
+        self._configure_timer = wall_timer(self, 1e-3, self._configure)
+
+    def _configure(self):
+        self.destroy_timer(self._configure_timer)
         self.backend.configure(self, self.level)
 
     # ----- PlantPort -------------------------------------------------------------------------

@@ -1,7 +1,9 @@
 """position_controller node: reference + odometry in, attitude + thrust setpoint out.
 
 Thin wrapper of ``core.controllers.make_position_controller`` (docs/interfaces.md). Real time: a
-timer at ``rate_hz`` runs the loop on the latest inputs. Lockstep: the loop runs when its period
+timer at ``rate_hz`` runs the loop on the latest inputs (``trigger: timer``, the default), or
+each ``odom`` does (``trigger: odom``, at most ``rate_hz``: over an autopilot, whose position
+stream sets the pace). Lockstep: the loop runs when its period
 is due and ``odom`` t_k and the ``reference`` that stands at t_k (stamped t_k, or earlier and held
 past t_k by its ``time_from_start``) are both in; the setpoint stamped t_k carries in
 ``time_from_start`` how long it stands (until the next due step), so the attitude loop goes on
@@ -42,6 +44,7 @@ class PositionControllerNode(ControllerNode):
     def __init__(self):
         super().__init__('position_controller')
         self.ref = self.hold_ref = self.sp = None
+        self.ref_ns = self.ref_hold_ns = 0
         self.yaw = 0.0
         self.next_due_ns = None
 
@@ -75,6 +78,10 @@ class PositionControllerNode(ControllerNode):
         self.odom_wd.feed(self.clock.now())
         if self.lockstep:
             self._lockstep(self.odoms, stamp, state)
+        elif self._run_on_odom(stamp):
+            # the sample's own time: the loop's dt follows the source's spacing (an autopilot's
+            # 50 Hz stream), not the delivery jitter
+            self._step(stamp * 1e-9, stamp, state, self._reference_at(stamp))
 
     def _on_input(self, buf):
         if self._skip(buf, self.input_wd):
@@ -82,7 +89,8 @@ class PositionControllerNode(ControllerNode):
         stamp, held = decode_input(self, C.reference_held_from_cdr, buf)
         if held is None:
             return
-        self.ref = held[0]
+        self.ref, self.ref_ns = held[0], stamp
+        self.ref_hold_ns = max(held[1], self.period_ns)
         self.input_wd.feed(self.clock.now())
         if self.lockstep:
             self._lockstep(self.inputs, stamp, held)
@@ -103,7 +111,18 @@ class PositionControllerNode(ControllerNode):
 
     def _on_timer(self):
         ns = self.get_clock().now().nanoseconds
-        self._step(ns * 1e-9, ns, self.state, self.ref)
+        if self._timer_due(ns):
+            self._step(ns * 1e-9, ns, self.state, self._reference_at(ns))
+
+    def _reference_at(self, t_ns):
+        """Real time: the latest reference carried to ``t_ns`` along its derivatives (at most
+        its hold, one reference period, either way): the reference and the odometry come from
+        two clocks, and the latest sample's age would otherwise wander through a period and
+        jump back, a jitter of speed x period in the position the loop sees."""
+        if self.ref is None:
+            return None
+        dt_ns = min(max(t_ns - self.ref_ns, -self.ref_hold_ns), self.ref_hold_ns)
+        return self.ref.advanced(dt_ns * 1e-9) if dt_ns else self.ref
 
     # ----- loop ------------------------------------------------------------------------------
     def _update_mode(self):
@@ -125,8 +144,11 @@ class PositionControllerNode(ControllerNode):
         return self.mode.mode
 
     def _step(self, t, stamp_ns, state, ref, hold_ns=None):
-        if self.state is None:
-            return      # nothing to hold or land from before the first odometry
+        if self.state is None or self.input_wd.last is None:
+            # not started: no odometry yet, or no reference yet (a trajectory started on
+            # request: before it the loop must not command, nor adapt to, a vehicle that
+            # something else flies, e.g. an autopilot's own take-off)
+            return
         mode = self._update_mode()
         info = None
         if mode in (M.NOMINAL, M.HOLD):

@@ -6,17 +6,22 @@ atomically: a minimum-jerk transfer from the current reference state to the new 
 start, then the new trajectory. ``goal_pose`` starts a minimum-jerk transfer to the pose,
 ``waypoints`` a minimum-snap trajectory through the path, both from the current reference state.
 Trajectory time starts at the first published sample (in lockstep: the first ``/clock``, t = 0).
+With ``start_on_request`` nothing is published until ``~/start`` (std_srvs/Trigger) is called;
+with ``anchor: odom`` the trajectory is then flown relative to where the vehicle is (its first
+sample moved onto the vehicle's position and yaw), as over an autopilot after its take-off.
+The path ahead is published as ``~/path`` (nav_msgs/Path, latched) whenever the source changes.
 """
 
 import math
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Path
+from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from quad_fntsmc.core import layout as L
@@ -43,6 +48,8 @@ KIND_PARAMS = {
 }
 """Configurable kinds and their parameters (defaults as in core.trajectory; None = empty array;
 ``waypoints.waypoints`` is flat x0, y0, z0, x1, ... [m])."""
+PATH_POINTS = 200
+"""Poses of ``~/path``."""
 
 
 class _Switch:
@@ -53,6 +60,24 @@ class _Switch:
 
     def sample(self, t):
         return self.transfer.sample(t) if t < self.after.t0 else self.after.sample(t)
+
+
+class _Anchored:
+    """A trajectory moved by ``offset`` [m] and turned in yaw by ``yaw_offset`` [rad] (its
+    shape stays in the world frame)."""
+
+    def __init__(self, trajectory, offset, yaw_offset):
+        self.trajectory, self.offset, self.yaw_offset = trajectory, offset, yaw_offset
+
+    @property
+    def t0(self):
+        return self.trajectory.t0
+
+    def sample(self, t):
+        r = self.trajectory.sample(t)
+        r[..., L.RP] += self.offset
+        r[..., L.RYAW] = (r[..., L.RYAW] + self.yaw_offset + math.pi) % (2 * math.pi) - math.pi
+        return r
 
 
 class TrajectoryNode(Node):
@@ -76,6 +101,21 @@ class TrajectoryNode(Node):
                                  'references up to this many /clock tick spacings past each tick '
                                  '(off the critical path of a step; 0 = at the tick, which needs '
                                  '/clock on every step)', 0, 100, read_only=True)
+        self.start_on_request = declare(self, 'start_on_request', False, 'publish nothing until '
+                                        '~/start is called (real time only)', read_only=True)
+        self.anchor = declare(self, 'anchor', 'none', "'odom': at ~/start, move the trajectory "
+                              "onto the vehicle's position and yaw (from odom); 'none': as "
+                              'given', read_only=True)
+        self.path_horizon_s = declare(self, 'path.horizon_s', 20.0, '~/path covers this much of '
+                                      'the trajectory ahead [s]', 0.0, 3600.0)
+        if self.anchor not in ('none', 'odom'):
+            msg = f"anchor: {self.anchor!r} is not one of ['none', 'odom']"
+            raise ConfigError(msg)
+        if self.lockstep and self.start_on_request:
+            msg = 'start_on_request: lockstep starts with the first /clock tick; set it false'
+            raise ConfigError(msg)
+        self.offset = None               # (position [m], yaw [rad]) of anchor: odom
+        self.vehicle = None              # latest odometry (x, y, z, yaw)
         self._pending = None
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
@@ -94,7 +134,13 @@ class TrajectoryNode(Node):
         self.pub = self.create_publisher(MultiDOFJointTrajectory, 'reference',
                                          qos.stream_publisher())
         self.diag_pub = D.publisher(self)
+        self.path_pub = self.create_publisher(Path, '~/path', qos.status_publisher())
         self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, qos.command_subscriber())
+        if self.start_on_request:
+            self.create_service(Trigger, '~/start', self._srv_start)
+        if self.anchor == 'odom':
+            self.create_subscription(Odometry, 'odom', self._on_odom,
+                                     qos.stream_subscriber(False), raw=True)
         self.create_subscription(Path, 'waypoints', self._on_path, qos.command_subscriber())
         if self.lockstep:
             self.create_subscription(Clock, '/clock', self._on_clock, 10, raw=True)
@@ -184,10 +230,10 @@ class TrajectoryNode(Node):
             self.trajectory = self._build(config)
             return
         t = self.t_last_ns * 1e-9
-        start = self._build(config).sample(0.0)
+        start = self._anchored(self._build(config)).sample(0.0)
         transfer = self._transfer(start[L.RP], start[L.RYAW], t)
-        self.trajectory = self._build(config, t0=t + transfer.duration)
-        self.source = _Switch(transfer, self.trajectory)
+        self.trajectory = self._anchored(self._build(config, t0=t + transfer.duration))
+        self._set_source(_Switch(transfer, self.trajectory))
         self.get_logger().info(f'trajectory changed to {config[0]}, transfer '
                                f'{transfer.duration:.2f} s')
 
@@ -210,7 +256,7 @@ class TrajectoryNode(Node):
             self.get_logger().warning('goal_pose before the first reference: ignored')
             return
         yaw = C.quaternion_yaw(q) if np.linalg.norm(q) > 1e-9 else self.current[L.RYAW]
-        self.source = self._transfer(goal, yaw, self.t_last_ns * 1e-9)
+        self._set_source(self._transfer(goal, yaw, self.t_last_ns * 1e-9))
         self.get_logger().info(f'goal_pose {goal.round(3).tolist()} yaw {yaw:.2f}: transfer '
                                f'{self.source.duration:.2f} s')
 
@@ -225,9 +271,9 @@ class TrajectoryNode(Node):
         yaws = [C.quaternion_yaw(q) if np.linalg.norm(q) > 1e-9 else self.current[L.RYAW]
                 for q in quats]
         try:
-            self.source = Waypoints.from_reference(self.current, pts, yaws=yaws,
-                                                   t0=self.t_last_ns * 1e-9,
-                                                   speed=self.path_speed)
+            self._set_source(Waypoints.from_reference(self.current, pts, yaws=yaws,
+                                                      t0=self.t_last_ns * 1e-9,
+                                                      speed=self.path_speed))
         except ConfigError as exc:
             self.dropped += 1
             self.get_logger().warning(f'waypoints rejected: {exc}')
@@ -279,7 +325,53 @@ class TrajectoryNode(Node):
             self.next_ns += self.period_ns
 
     def _on_timer(self):
-        self._publish(self.get_clock().now().nanoseconds, self.period_ns)
+        if not self.start_on_request or self.offset is not None:
+            self._publish(self.get_clock().now().nanoseconds, self.period_ns)
+
+    # ----- start on request, anchor, path ----------------------------------------------------
+    def _on_odom(self, buf):
+        try:
+            _stamp, state = C.state_from_odometry_cdr(buf)
+        except cdr.CdrError:
+            self.dropped += 1
+            return
+        if state is None:
+            self.dropped += 1
+            return
+        self.vehicle = (*state.position, C.quaternion_yaw(state.quaternion))
+
+    def _srv_start(self, _request, response):
+        if self.offset is not None:
+            response.success, response.message = False, 'already started'
+            return response
+        if self.anchor == 'odom' and self.vehicle is None:
+            response.success, response.message = False, 'no odometry yet to anchor the ' \
+                                                        'trajectory at'
+            return response
+        start = self._build(self._config()).sample(0.0)
+        if self.anchor == 'odom':
+            x, y, z, yaw = self.vehicle
+            self.offset = (np.array([x, y, z]) - start[L.RP], yaw - start[L.RYAW])
+        else:
+            self.offset = (np.zeros(3), 0.0)
+        where = np.round(start[L.RP] + self.offset[0], 3).tolist()
+        self.get_logger().info(f'trajectory {self.get_parameter("kind").value} started at {where}')
+        response.success, response.message = True, f'started at {where}'
+        return response
+
+    def _anchored(self, trajectory):
+        if self.offset is None or not np.any(self.offset[0]) and not self.offset[1]:
+            return trajectory
+        return _Anchored(trajectory, *self.offset)
+
+    def _set_source(self, source):
+        self.source = source
+        if self.path_pub.get_subscription_count() == 0 or not self.path_horizon_s:
+            return
+        t0 = self.t_last_ns * 1e-9 if self.t_last_ns is not None else source.t0
+        t = t0 + np.linspace(0.0, self.path_horizon_s, PATH_POINTS)
+        r = np.atleast_2d(source.sample(t))
+        self.path_pub.publish(C.path_msg(r[:, L.RP], r[:, L.RYAW], t, C.WORLD_FRAME))
 
     def _publish(self, t_ns, hold_ns):
         """Publish the sample at ``t_ns`` standing ``hold_ns``; returns the CDR bytes (None:
@@ -287,8 +379,8 @@ class TrajectoryNode(Node):
         t = t_ns * 1e-9
         if self.source is None:
             self.t0 = t
-            self.trajectory = self._build(self._config(), t0=t)
-            self.source = self.trajectory
+            self.trajectory = self._anchored(self._build(self._config(), t0=t))
+            self._set_source(self.trajectory)
         r = self.source.sample(t) if t_ns != self.t_last_ns else self.current
         if not C.finite(r):
             self.dropped += 1

@@ -52,7 +52,7 @@ def _hover_meas(p=(0.0, 0.0, 1.0)):
 def test_sizes_and_defaults_pass_cascade_check():
     pp, pa = _packed()
     assert pp.shape == (F.POSITION_PARAM_SIZE,) and pa.shape == (F.ATTITUDE_PARAM_SIZE,)
-    assert F.POSITION_MEM_SIZE == 76 and F.ATTITUDE_MEM_SIZE == 82
+    assert F.POSITION_MEM_SIZE == 83 and F.ATTITUDE_MEM_SIZE == 82
     # derived kappas packed, never tuned
     assert pp[F.K_KAP1] == pytest.approx((2 - 5 / 7) * 0.05 ** (5 / 7 - 1), rel=1e-15)
     assert pa[F.K_KAP2] == pytest.approx((5 / 7 - 1) * 0.02 ** (5 / 7 - 2), rel=1e-15)
@@ -349,3 +349,113 @@ def test_timing_pair_under_20us():
             F.attitude_step(0.002, meas, attsp, pa, am, out)
         best = min(best, (time.perf_counter() - t0) / n)
     assert best < 20e-6   # includes two Python->numba dispatches
+
+
+# ------------------------------------------------------------------ body-rate feed-forward (SP_W)
+def _track(ref_fn, n, dt, enabled=1, tau=None):
+    """Position half on a vehicle exactly on its reference (e = e_dot = 0, no network), so u_p is
+    the reference acceleration; returns the attsp rows (n, 12)."""
+    ff = {'enabled': enabled}
+    if tau is not None:
+        ff['tau'] = tau
+    pp, _ = _packed(enabled=0, pos={'rate_feedforward': ff})
+    pm, _, attsp, pinfo, _ = _arrays()
+    rows = np.zeros((n, L.ATTSP_SIZE))
+    for k in range(n):
+        ref = ref_fn(k * dt)
+        meas = _hover_meas(ref[L.RP])
+        meas[L.V] = ref[L.RV]
+        F.position_step(dt, meas, ref, pp, pm, attsp, pinfo)
+        rows[k] = attsp
+    return rows
+
+
+def _yaw_ramp(rate, yaw0=0.0):
+    def ref_fn(t):
+        ref = np.zeros(L.REF_SIZE)
+        ref[2] = 1.0
+        ref[L.RYAW] = (yaw0 + rate * t + math.pi) % (2 * math.pi) - math.pi
+        ref[L.RYAW_RATE] = rate
+        return ref
+    return ref_fn
+
+
+def test_rate_feedforward_of_a_yaw_ramp_is_its_rate_in_body_z():
+    """Hover while the yaw reference ramps at 0.8 rad/s (100 Hz loop, tau 0.03 s): after 10 tau
+    SP_W = (0, 0, 0.8) rad/s within 1 % (first-order formula error (r dt)^2/24 = 3e-6)."""
+    dt, rate = 0.01, 0.8
+    rows = _track(_yaw_ramp(rate), 100, dt)
+    assert rows[0, L.SP_W].tolist() == [0.0, 0.0, 0.0]          # first call: rate 0
+    late = rows[30:, L.SP_W]
+    assert np.all(np.abs(late[:, 2] - rate) <= 0.01 * rate), late[:, 2]
+    assert np.all(np.abs(late[:, :2]) <= 1e-12)
+    assert np.all(rows[:, L.SP_WDOT] == 0.0)
+
+
+def test_rate_feedforward_reaches_63_percent_after_one_tau():
+    """Roll ramping at 1 rad/s from the first call (u_y = -g tan(w t) gives phi_d = w t at yaw 0),
+    500 Hz, tau 0.03 s = 15 steps: the low-passed roll rate is (1 - 1/e) w at t = tau (exact
+    discretisation) and crosses 63.2 % within one step of it."""
+    dt, w, tau = 0.002, 1.0, 0.03
+
+    def ref_fn(t):
+        ref = np.zeros(L.REF_SIZE)
+        ref[2] = 1.0
+        ref[L.RA.start + 1] = -NOM.gravity * math.tan(w * t)
+        return ref
+    rows = _track(ref_fn, 40, dt, tau=tau)
+    e = np.zeros(3)
+    quat_to_euler(rows[20, L.SP_Q].copy(), e)
+    assert e[0] == pytest.approx(20 * dt * w, rel=1e-9)         # the commanded roll ramps
+    roll_rate = rows[:, L.SP_W.start]
+    k_tau = round(tau / dt)
+    assert roll_rate[k_tau] == pytest.approx((1 - math.exp(-1)) * w, rel=1e-4)
+    k_cross = int(np.argmax(roll_rate >= (1 - math.exp(-1)) * w))
+    assert abs(k_cross - k_tau) <= 1
+    assert np.all(np.abs(rows[:, L.SP_W.start + 1:L.SP_W.stop]) <= 1e-9)
+
+
+def test_rate_feedforward_disabled_is_exactly_zero():
+    rows = _track(_yaw_ramp(0.8), 50, 0.01, enabled=0)
+    assert np.all(rows[:, L.SP_W] == 0.0) and np.all(rows[:, L.SP_WDOT] == 0.0)
+
+
+def test_rate_feedforward_sign_flip_of_q_d_gives_no_spike():
+    """The yaw reference wraps from +pi to -pi: euler_to_quat's q_d changes sign between two
+    calls (same attitude); the feed-forward stays at the ramp rate, no 2/dt spike."""
+    dt, rate = 0.01, 1.0
+    rows = _track(_yaw_ramp(rate, yaw0=math.pi - 0.6), 100, dt)
+    q = rows[:, L.SP_Q]
+    dots = np.sum(q[1:] * q[:-1], axis=1)
+    assert dots.min() < -0.99                                # the flip happens (at t = 0.6 s)
+    assert np.all(np.abs(rows[30:, L.SP_W.start + 2] - rate) <= 0.01 * rate)
+    # the kernel alone: q_prev = identity, then -q of a 1e-3 rad roll -> +0.1 rad/s raw roll rate
+    pp, _ = _packed()
+    mem = np.zeros(F.POSITION_MEM_SIZE)
+    attsp = np.zeros(L.ATTSP_SIZE)
+    attsp[L.SP_Q] = (0.0, 0.0, 0.0, 1.0)
+    F._rate_feedforward(0.01, attsp, pp, mem)
+    mem[F.M_INIT] = 1.0
+    attsp[L.SP_Q] = -np.array([math.sin(5e-4), 0.0, 0.0, math.cos(5e-4)])
+    F._rate_feedforward(0.01, attsp, pp, mem)
+    alpha = 1 - math.exp(-0.01 / 0.03)
+    assert attsp[L.SP_W].tolist() == pytest.approx([alpha * 2 * math.sin(5e-4) / 0.01, 0, 0],
+                                                   abs=1e-12)
+
+
+def test_rate_feedforward_ignores_a_clock_that_repeats_or_goes_back():
+    """A caller whose time repeated gets the clamped minimum dt (controllers.DT_MIN, 0.1 ms):
+    dividing a real 10 ms rotation by it would give 100x the rate. The feed-forward keeps its
+    value for that call instead, and the next regular step continues from the new attitude."""
+    dt, rate = 0.01, 0.8
+    rows = _track(_yaw_ramp(rate), 40, dt)
+    pp, _ = _packed()
+    pm, _, attsp, pinfo, _ = _arrays()
+    for k in range(40):
+        ref = _yaw_ramp(rate)(k * dt)
+        meas = _hover_meas(ref[L.RP])
+        step = 1e-4 if k == 35 else dt                      # one repeated clock reading
+        F.position_step(step, meas, ref, pp, pm, attsp, pinfo)
+        if k == 35:
+            assert attsp[L.SP_W.start + 2] == pytest.approx(rows[34, L.SP_W.start + 2])
+    assert attsp[L.SP_W.start + 2] == pytest.approx(rate, rel=0.02)

@@ -167,7 +167,7 @@ def test_update_sign_matters():
 def test_adapt_flag_zero_freezes():
     params = _params(1)
     *_, mem = _point_mass(params, lambda t: D_CONST, 1.0, adapt=0.0)
-    assert not mem[F.M_W:].any()
+    assert not mem[F.M_W:F.M_QPREV].any()          # the weights (the feed-forward slots follow)
 
 
 def test_clamped_channel_freezes():

@@ -168,6 +168,24 @@ class Probe:
             time.sleep(period)
         return bool(predicate())
 
+    def call(self, srv_type, name, request, timeout=10.0):
+        """Call service ``name`` and return its response (asserts it answers in time)."""
+        client = self.node.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=timeout), name
+        future = client.call_async(request)
+        assert self.wait_for(future.done, timeout), f'{name}: no answer within {timeout} s'
+        return future.result()
+
+    def diagnostics(self, topic, name_part):
+        """The newest diagnostics (``diagnostics.parse`` dict) of the node whose name contains
+        ``name_part``, recorded on ``topic``; None if none yet."""
+        from quad_fntsmc.nodes import diagnostics as D
+        for msg in reversed(self.get(topic)):
+            d = D.parse(msg)
+            if name_part in d['name']:
+                return d
+        return None
+
     def close(self):
         """Stop spinning and destroy the node."""
         self._stop = True

@@ -71,4 +71,23 @@ def test_unknown_backend_is_refused_clearly(launch):
     """An unknown backend: exit != 0 with the known ones named."""
     proc = launch('plant_node', '/mav', params={'backend': 'gazebo'})
     assert proc.wait(60.0) != 0
-    assert "backend: 'gazebo' is not one of ['sim'" in proc.output()
+    assert "backend: 'gazebo' is not one of ['mavlink', 'sim']" in proc.output()
+
+
+@pytest.mark.parametrize('params,reason', [
+    ({'backend': 'mavlink', 'level': 'wrench'},
+     "level: backend 'mavlink' does not accept 'wrench' commands (it has: attitude, rates)"),
+    ({'backend': 'mavlink', 'level': 'attitude', 'lockstep': True},
+     "lockstep: backend 'mavlink' streams in real time"),
+    ({'level': 'torque'}, "level: 'torque' is not one of ['wrench', 'attitude', 'rates']"),
+])
+def test_plant_refuses_what_its_backend_cannot_do(rclpy_context, params, reason):
+    """A level the backend does not have, or lockstep with an autopilot: refused at start-up
+    with the reason, before anything connects."""
+    from rclpy.parameter import Parameter
+
+    from quad_fntsmc.errors import ConfigError
+    from quad_fntsmc.nodes.plant_node import PlantNode
+    with pytest.raises(ConfigError) as exc:
+        PlantNode(parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    assert reason in str(exc.value)

@@ -13,7 +13,6 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from conftest import CONFIG, write_params
 
-from quad_fntsmc.nodes import diagnostics as D
 
 NODES = ('trajectory_node', 'position_controller_node', 'attitude_controller_node', 'plant_node')
 
@@ -73,14 +72,6 @@ def wait_near(probe, topic, target, tol, timeout, hold=0.0):
     return False
 
 
-def diag_values(probe, topic, name_part):
-    for msg in reversed(probe.get(topic)):
-        d = D.parse(msg)
-        if name_part in d['name']:
-            return d
-    return None
-
-
 def _param(name, value):
     v = ParameterValue()
     if isinstance(value, list):
@@ -88,14 +79,6 @@ def _param(name, value):
     else:
         v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
     return ParameterMsg(name=name, value=v)
-
-
-def call(probe, srv_type, name, request, timeout=10.0):
-    client = probe.node.create_client(srv_type, name)
-    assert client.wait_for_service(timeout_sec=timeout), name
-    future = client.call_async(request)
-    assert probe.wait_for(future.done, timeout)
-    return future.result()
 
 
 def test_hover_goal_pose_and_runtime_gains(launch, probe, tmp_path):
@@ -122,21 +105,21 @@ def test_hover_goal_pose_and_runtime_gains(launch, probe, tmp_path):
 
     # out of range (alpha must be in (0.5, 1)): refused with a reason, flight unaffected
     srv = f'{ns}/position_controller/set_parameters'
-    res = call(probe, SetParameters, srv,
+    res = probe.call(SetParameters, srv,
                SetParameters.Request(parameters=[_param('fntsmc.alpha', [1.5, 0.7, 0.7])]))
     assert not res.results[0].successful
     assert 'fntsmc.alpha' in res.results[0].reason
-    got = call(probe, GetParameters, f'{ns}/position_controller/get_parameters',
+    got = probe.call(GetParameters, f'{ns}/position_controller/get_parameters',
                GetParameters.Request(names=['fntsmc.alpha']))
     assert np.allclose(got.values[0].double_array_value, [5 / 7] * 3)
     time.sleep(1.0)
     assert np.linalg.norm(latest_position(probe, truth) - target) < 0.05
 
     # a valid change takes effect: a low tilt limit slows a long horizontal transfer
-    res = call(probe, SetParameters, srv,
+    res = probe.call(SetParameters, srv,
                SetParameters.Request(parameters=[_param('limits.tilt_max', 0.05)]))
     assert res.results[0].successful, res.results[0].reason
-    got = call(probe, GetParameters, f'{ns}/position_controller/get_parameters',
+    got = probe.call(GetParameters, f'{ns}/position_controller/get_parameters',
                GetParameters.Request(names=['limits.tilt_max']))
     assert math.isclose(got.values[0].double_value, 0.05)
     tilts = []
@@ -169,21 +152,21 @@ def test_failsafes_on_lost_odometry_and_nan_input(launch, probe, tmp_path):
         pub.publish(bad)
         time.sleep(0.05)
     assert probe.wait_for(lambda: (lambda d: d is not None and int(d['dropped_nonfinite']) >= 3)(
-        diag_values(probe, f'{ns}/diagnostics', 'position_controller')), 5.0)
+        probe.diagnostics(f'{ns}/diagnostics', 'position_controller')), 5.0)
     assert probe.wait_for(lambda: (lambda d: d is not None and int(d['dropped_nonfinite']) >= 3)(
-        diag_values(probe, f'{ns}/diagnostics', 'attitude_controller')), 5.0)
-    assert diag_values(probe, f'{ns}/diagnostics', 'attitude_controller')['state'] == 'NOMINAL'
+        probe.diagnostics(f'{ns}/diagnostics', 'attitude_controller')), 5.0)
+    assert probe.diagnostics(f'{ns}/diagnostics', 'attitude_controller')['state'] == 'NOMINAL'
     assert np.linalg.norm(latest_position(probe, truth) - [0.0, 0.0, 1.0]) < 0.1
 
     graph['plant_node'].stop()
     t_kill = time.monotonic()
     assert probe.wait_for(lambda: (lambda d: d is not None and d['state'] == 'BLIND_HOLD')(
-        diag_values(probe, f'{ns}/diagnostics', 'position_controller')), 3.0)
+        probe.diagnostics(f'{ns}/diagnostics', 'position_controller')), 3.0)
     assert probe.wait_for(lambda: (lambda d: d is not None and d['state'] == 'BLIND_DESCENT')(
-        diag_values(probe, f'{ns}/diagnostics', 'attitude_controller')), 3.0)
+        probe.diagnostics(f'{ns}/diagnostics', 'attitude_controller')), 3.0)
     assert time.monotonic() - t_kill < 3.0
     assert probe.wait_for(lambda: (lambda d: d is not None and d['state'] == 'BLIND_LAND')(
-        diag_values(probe, f'{ns}/diagnostics', 'position_controller')), 5.0)
+        probe.diagnostics(f'{ns}/diagnostics', 'position_controller')), 5.0)
 
 
 def test_two_namespaced_vehicles_without_crosstalk(launch, probe, tmp_path):

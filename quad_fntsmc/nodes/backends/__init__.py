@@ -106,7 +106,8 @@ class Backend(Protocol):
         """Stop whatever runs (threads, streams); idempotent."""
 
 
-BACKENDS = {'sim': 'quad_fntsmc.nodes.backends.sim:SimBackend'}
+BACKENDS = {'sim': 'quad_fntsmc.nodes.backends.sim:SimBackend',
+            'mavlink': 'quad_fntsmc.nodes.backends.mavlink:MavlinkBackend'}
 """Backend name -> ``module:class``, imported on use (pymavlink only for ``mavlink``). The class
 is constructed as ``cls(node, scenario)`` (declaring its parameters) and has a class attribute
 ``capabilities``."""
