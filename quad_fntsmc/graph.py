@@ -15,6 +15,10 @@ Which nodes run depends on the command level the plant is flown with (docs/inter
 
 The parameters here are what a launch decides per run (lockstep, scenario, controller, level,
 backend, durations); everything else comes from the params file (``config/quad_fntsmc.yaml``).
+Over an autopilot (``backend: mavlink``) the graph runs at the autopilot's stream rate
+(``stream_rate_hz``, 50 Hz): the loops run on each odometry sample (``trigger: odom``), and the
+trajectory waits for ``~/start`` and is then flown from where the vehicle hovers
+(``start_on_request``, ``anchor: odom``).
 In lockstep no node needs rclpy's sim-time clock for its loop (the controllers take time from
 their inputs' stamps, the trajectory from the ``/clock`` ticks it subscribes itself), so
 ``use_sim_time`` stays false unless asked for (log stamps in sim time).
@@ -59,7 +63,9 @@ class Graph:
         wait_subscribers: lockstep: the plant holds step 0 until ``ground_truth/odom`` has this
             many subscribers (a monitor that must see every step).
         plant: further plant parameters (e.g. the MAVLink backend's ``mavlink.url``).
-        controllers: further parameters of both controller nodes (e.g. ``trigger``).
+        controllers: further parameters of both controller nodes.
+        stream_rate_hz: ``mavlink``: the autopilot's position/attitude stream rate [Hz], the
+            rate of the loops above it.
     """
 
     scenario: Optional[str] = None
@@ -73,6 +79,7 @@ class Graph:
     wait_subscribers: int = 0
     plant: Mapping = field(default_factory=dict)
     controllers: Mapping = field(default_factory=dict)
+    stream_rate_hz: float = 50.0
 
     def __post_init__(self):
         """Refuse a level that no node graph has."""
@@ -91,19 +98,28 @@ class Graph:
         p = {'lockstep': self.lockstep, 'use_sim_time': self.use_sim_time}
         if self.scenario:
             p['scenario'] = self.scenario
+        autopilot = self.backend == 'mavlink'
         if node == 'trajectory' and (self.trajectory_kind or self.scenario):
             p['kind'] = self.trajectory_kind or _scenario_kind(self.scenario)
+        if node == 'trajectory' and autopilot:
+            p.update({'rate_hz': float(self.stream_rate_hz), 'start_on_request': True,
+                      'anchor': 'odom'})
         if node in ('position_controller', 'attitude_controller'):
             p['controller'] = self.controller
+            if autopilot:
+                p.update({'rate_hz': float(self.stream_rate_hz), 'trigger': 'odom'})
             p.update(self.controllers)
         if node == 'attitude_controller':
             p['output'] = 'rates' if self.level == 'rates' else 'wrench'
         if node == 'plant':
-            p.update({'use_sim_time': False, 'backend': self.backend, 'level': self.level,
-                      'duration_s': float(self.duration_s), 'exit_on_finish': False})
+            p.update({'use_sim_time': False, 'backend': self.backend, 'level': self.level})
             if self.backend == 'sim':
-                p['publish_clock'] = self.lockstep   # real time: every node on the wall clock
-                p['lockstep_wait_subscribers'] = int(self.wait_subscribers)
+                p.update({'duration_s': float(self.duration_s), 'exit_on_finish': False,
+                          # real time: every node on the wall clock
+                          'publish_clock': self.lockstep,
+                          'lockstep_wait_subscribers': int(self.wait_subscribers)})
+            else:
+                p['mavlink.stream_rate_hz'] = float(self.stream_rate_hz)
             p.update(self.plant)
         return p
 

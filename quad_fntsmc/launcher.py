@@ -217,6 +217,7 @@ class RunConfig:
     control_rate_hz: float = 500.0  # plant steps per sim second (lockstep completeness check)
     backend: str = 'sim'
     level: str = 'wrench'
+    mavlink: tuple = ()  # backend mavlink: the plant's mavlink.* parameters, (name, value) pairs
 
     def graph(self, monitored=False):
         """The :class:`~quad_fntsmc.graph.Graph` this run starts (``monitored``: the launcher's
@@ -225,7 +226,8 @@ class RunConfig:
                      backend=self.backend, level=self.level,
                      duration_s=self.duration_s + PLANT_DURATION_MARGIN_S,
                      trajectory_kind=self.trajectory_kind,
-                     wait_subscribers=int(self.lockstep and monitored))
+                     wait_subscribers=int(self.lockstep and monitored),
+                     plant={f'mavlink.{k}': v for k, v in self.mavlink})
 
 
 def normalize_namespace(ns):
@@ -290,10 +292,20 @@ def resolve_config(args):
         raise ConfigError(msg)
     lockstep = args.lockstep or bool(common.get('lockstep', False))
     from quad_fntsmc.graph import LEVELS
-    level = args.level or _node_section(data, 'plant').get('level') or 'wrench'
+    backend = 'mavlink' if args.sitl else (args.backend or 'sim')
+    level = args.level or _node_section(data, 'plant').get('level') or \
+        ('attitude' if backend == 'mavlink' else 'wrench')
     if level not in LEVELS:
         msg = f'--level {level!r}: one of {", ".join(LEVELS)}'
         raise ConfigError(msg)
+    mavlink = ()
+    if backend == 'mavlink':
+        if lockstep:
+            msg = '--lockstep: an autopilot streams in real time; drop --lockstep'
+            raise ConfigError(msg)
+        mavlink = (('url', args.mavlink_url), ('autopilot', args.autopilot),
+                   ('set_guid_options', bool(args.set_guid_options)),
+                   ('takeoff_altitude_m', float(args.takeoff_altitude)))
     return RunConfig(
         params_file=params_file, namespace=normalize_namespace(args.namespace),
         scenario=scenario_name, controller=controller, duration_s=float(duration),
@@ -301,7 +313,8 @@ def resolve_config(args):
         vehicle=scenario.vehicle if scenario else VehicleParams(),
         trajectory_kind=scenario.trajectory_kind if scenario else None,
         control_rate_hz=float(scenario.control_rate_hz if scenario else _node_section(
-            data, 'plant').get('control_rate_hz', 500.0)), level=level)
+            data, 'plant').get('control_rate_hz', 500.0)), level=level, backend=backend,
+        mavlink=mavlink)
 
 
 def _fmt(value):
@@ -389,7 +402,8 @@ class Monitor:
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('launch_monitor', namespace=cfg.namespace,
                                       context=self.context, enable_rosout=False)
-        self.capture = recording.Capture(recording.streams(record))
+        # over an autopilot the figures come from its estimate (odom), a record-only stream
+        self.capture = recording.Capture(recording.streams(record or cfg.backend == 'mavlink'))
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -403,12 +417,10 @@ class Monitor:
         self.executor.add_node(self.node)
 
     def _make_executor(self):
-        try:  # the C++ events executor costs ~25 us per message instead of ~150 us
-            from rclpy.experimental import EventsExecutor
-            return EventsExecutor(context=self.context)
-        except (ImportError, AttributeError, RuntimeError):
-            from rclpy.executors import SingleThreadedExecutor
-            return SingleThreadedExecutor(context=self.context)
+        # the nodes' executor: rclpy's experimental EventsExecutor was seen spinning at 100 %
+        # CPU and ignoring SIGTERM here, and the mission's service clients need a real one
+        from quad_fntsmc.nodes.executor import LeanExecutor
+        return LeanExecutor(context=self.context)
 
     def matched(self, keys):
         """True when every stream in ``keys`` has at least one matched publisher."""
@@ -440,6 +452,7 @@ class _Interrupt:
 
     def __init__(self):
         self.signum = None
+        self.count = 0
         self._saved = {}
 
     def __enter__(self):
@@ -452,6 +465,7 @@ class _Interrupt:
 
     def _handle(self, signum, _frame):
         self.signum = self.signum or signum
+        self.count += 1
 
     def __exit__(self, *exc):
         for signum, handler in self._saved.items():
@@ -476,6 +490,21 @@ def build_parser():
                    help='what the plant is commanded with: wrench (the attitude loop here), '
                         "attitude or rates (an autopilot's loops, or the simulator's "
                         'autopilot-like inner loop, underneath)')
+    p.add_argument('--backend', choices=('sim', 'mavlink'),
+                   help='the plant: our simulator (default) or an autopilot over MAVLink')
+    p.add_argument('--mavlink-url', default='udpin:127.0.0.1:14550', metavar='URL',
+                   help='backend mavlink: pymavlink URL of the autopilot (udpin:HOST:PORT, '
+                        'tcp:HOST:PORT, /dev/ttyACM0,921600)')
+    p.add_argument('--autopilot', choices=('auto', 'px4', 'ardupilot'), default='auto',
+                   help='backend mavlink: expected flavour (default: from its heartbeat)')
+    p.add_argument('--sitl', choices=('ardupilot',),
+                   help="start ArduPilot's ArduCopter SITL on loopback (ARDUPILOT_SITL names "
+                        'the binary, ARDUPILOT_DEFAULTS its defaults file) and fly it')
+    p.add_argument('--takeoff-altitude', type=float, default=5.0, metavar='M',
+                   help='backend mavlink: take-off height above the take-off point [m]')
+    p.add_argument('--set-guid-options', action='store_true',
+                   help='backend mavlink, ArduPilot: let the bridge set GUID_OPTIONS bit 3 '
+                        '(real thrust) when it is not set')
     p.add_argument('--lockstep', action='store_true',
                    help='step the graph in lockstep on /clock (as fast as it can go)')
     p.add_argument('--record', metavar='DIR', help='write a rosbag2 of the graph\'s topics')
@@ -508,12 +537,126 @@ def _finite_or_none(value):
 
 def run(cfg, args):
     """Run the graph for ``cfg``; returns (exit code, result dict)."""
+    if args.sitl:
+        return _with_sitl(cfg, args)
     warm_numba_cache(cfg)
     scratch = tempfile.mkdtemp(prefix='quad_fntsmc_launch_')
     try:
         return _run(cfg, args, write_overrides(cfg, scratch, monitored=True))
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _with_sitl(cfg, args):
+    """``--sitl ardupilot``: the SITL on the port of ``--mavlink-url``, GUID_OPTIONS 8 (real
+    thrust) among its defaults, estimator ready, at speed 1; then the run; then it stops."""
+    from dataclasses import replace
+
+    from quad_fntsmc.mavlink.link import parse_url
+    from quad_fntsmc.mavlink.sitl import ArduPilotSitl
+    kind, _host, port = parse_url(args.mavlink_url)
+    if kind != 'udpin':
+        msg = f'--sitl: --mavlink-url must be udpin:127.0.0.1:PORT, got {args.mavlink_url!r}'
+        raise ConfigError(msg)
+    sitl = ArduPilotSitl(port=port, params={'GUID_OPTIONS': 8})
+    _log(f'starting ArduPilot SITL ({sitl.binary}) on 127.0.0.1:{port}')
+    with sitl:
+        _log(f'SITL estimator ready after {sitl.ready_after_s:.1f} s; flying at speed 1')
+        args = argparse.Namespace(**{**vars(args), 'sitl': None})
+        code, result = run(replace(cfg, backend='mavlink'), args)
+    result['sitl'] = {'binary': sitl.binary, 'ready_after_s': sitl.ready_after_s}
+    return code, result
+
+
+class _SimRun:
+    """A simulated graph: the plant starts last, once the monitor sees the others' streams (in
+    lockstep it steps as soon as the controllers answer, and the monitor must not miss the first
+    steps while it discovers the graph); the run ends at ``duration_s`` of sim time, or fails
+    when sim time stalls or never starts."""
+
+    def __init__(self, cfg, args, group, monitor):
+        self.cfg, self.args, self.group, self.monitor = cfg, args, group, monitor
+        self.wall_start = time.monotonic()
+        self.plant_started = False
+        self.last_sim, self.last_progress = None, time.monotonic()
+
+    def start(self):
+        self.group.start([c.name for c in self.group.children if c.name != 'plant'])
+
+    def poll(self, now):
+        """(done, failure text or None)."""
+        cfg, args, capture = self.cfg, self.args, self.monitor.capture
+        if not self.plant_started:
+            if self.monitor.matched(UPSTREAM_STREAMS[cfg.level]) or \
+                    now - self.wall_start > args.startup_timeout / 2:
+                self.group.start(['plant'])
+                self.plant_started = True
+            return False, None
+        sim = capture.sim_ns
+        if sim is None:
+            if now - self.wall_start > args.startup_timeout:
+                return False, f'no ground_truth/odom from the plant within ' \
+                              f'{args.startup_timeout:g} s'
+            return False, None
+        if self.last_sim is None:
+            _log(f'graph running: first plant message after {now - self.wall_start:.1f} s')
+        t0 = 0 if cfg.lockstep else capture.first_sim_ns
+        if sim - t0 >= int(round(cfg.duration_s * 1e9)):
+            self.monitor.spin_for(0.3)  # the last step's wrench/estimates
+            return True, None
+        if sim != self.last_sim:
+            self.last_sim, self.last_progress = sim, now
+        elif now - self.last_progress > args.stall_timeout:
+            return False, f'sim time stalled at {(sim - t0) * 1e-9:.3f} s for ' \
+                          f'{args.stall_timeout:g} s of wall time'
+        return False, None
+
+    def finish(self, interrupt):
+        """Nothing to wind down before the nodes stop."""
+
+    def window(self):
+        """(t0 [s], duration [s]) of the figures, in the plant's time."""
+        capture = self.monitor.capture
+        t0 = 0.0 if self.cfg.lockstep or capture.first_sim_ns is None else \
+            capture.first_sim_ns * 1e-9
+        return t0, self.cfg.duration_s
+
+
+class _MissionRun:
+    """A graph over an autopilot: every node starts at once and :class:`~quad_fntsmc.mission.
+    Mission` flies (take-off, the scenario for ``duration_s``, landing); the figures cover the
+    tracking. Interrupted, the vehicle still lands before the nodes stop (a second Ctrl-C stops
+    at once)."""
+
+    def __init__(self, cfg, args, group, monitor):
+        from quad_fntsmc.mission import Mission, MissionConfig
+        self.cfg, self.group, self.monitor = cfg, group, monitor
+        self.mission = Mission(monitor.node, MissionConfig(
+            track_s=cfg.duration_s, takeoff_altitude_m=args.takeoff_altitude), _log)
+
+    def start(self):
+        self.group.start()
+        self.mission.start()
+
+    def poll(self, _now):
+        if not self.mission.done.is_set():
+            return False, None
+        return True, self.mission.error
+
+    def finish(self, interrupt):
+        self.mission.stop()
+        if not self.mission.done.is_set():
+            _log('landing before the nodes stop (Ctrl-C again: stop at once)')
+        signals = interrupt.count
+        while not self.mission.done.is_set() and self.group.first_exited() is None and \
+                interrupt.count <= max(signals, 1):
+            self.monitor.spin_for(0.05)
+
+    def window(self):
+        m = self.mission
+        if m.track_start_ns is None:
+            return 0.0, 0.0
+        return m.track_start_ns * 1e-9, (m.track_end_ns - m.track_start_ns) * 1e-9
 
 
 def _run(cfg, args, overrides_file):
@@ -524,55 +667,28 @@ def _run(cfg, args, overrides_file):
     group = ProcessGroup(children, env=child_env(), echo=not args.quiet)
     monitor = Monitor(cfg, record=bool(args.record))
     capture = monitor.capture
+    driver = (_MissionRun if cfg.backend == 'mavlink' else _SimRun)(cfg, args, group, monitor)
     failure = None
     code = EXIT_OK
     wall_start = time.monotonic()
-    duration_ns = int(round(cfg.duration_s * 1e9))
     with _Interrupt() as interrupt:
         try:
-            # the plant last, once the monitor sees the other nodes' publishers: in lockstep
-            # the plant starts stepping as soon as the controllers answer, and the monitor
-            # must not miss the first steps while it discovers the graph
-            group.start([c.name for c in children if c.name != 'plant'])
-            plant_started = False
-            last_sim, last_progress = None, time.monotonic()
+            driver.start()
             while True:
                 monitor.spin_for(0.05)
-                now = time.monotonic()
                 if interrupt.signum is not None:
                     _log(f'{signal.Signals(interrupt.signum).name}: stopping the nodes')
                     code = EXIT_INTERRUPTED
                     break
                 dead = group.first_exited()
                 if dead is not None:
-                    failure = dead
+                    failure, code = dead, EXIT_FAILED
+                    break
+                done, failure = driver.poll(time.monotonic())
+                if failure:
                     code = EXIT_FAILED
                     break
-                if not plant_started:
-                    if monitor.matched(UPSTREAM_STREAMS[cfg.level]) or \
-                            now - wall_start > args.startup_timeout / 2:
-                        group.start(['plant'])
-                        plant_started = True
-                    continue
-                sim = capture.sim_ns
-                if sim is not None and last_sim is None:
-                    _log(f'graph running: first plant message after {now - wall_start:.1f} s')
-                if sim is not None:
-                    t0 = 0 if cfg.lockstep else capture.first_sim_ns
-                    if sim - t0 >= duration_ns:
-                        monitor.spin_for(0.3)  # the last step's wrench/estimates
-                        break
-                    if sim != last_sim:
-                        last_sim, last_progress = sim, now
-                    elif now - last_progress > args.stall_timeout:
-                        failure = f'sim time stalled at {(sim - t0) * 1e-9:.3f} s for ' \
-                                  f'{args.stall_timeout:g} s of wall time'
-                        code = EXIT_FAILED
-                        break
-                elif now - wall_start > args.startup_timeout:
-                    failure = f'no ground_truth/odom from the plant within ' \
-                              f'{args.startup_timeout:g} s'
-                    code = EXIT_FAILED
+                if done:
                     break
         finally:
             if isinstance(failure, Child):
@@ -580,6 +696,7 @@ def _run(cfg, args, overrides_file):
                      'stopping the others')
             elif failure:
                 _log(f'{failure}; stopping the nodes')
+            driver.finish(interrupt)
             exit_codes = group.stop(grace_s=args.grace)
             try:
                 monitor.spin_for(0.05)
@@ -598,8 +715,8 @@ def _run(cfg, args, overrides_file):
             code = EXIT_FAILED
 
     # figures ----------------------------------------------------------------------------------
-    t0_s = 0.0 if cfg.lockstep or capture.first_sim_ns is None else capture.first_sim_ns * 1e-9
-    log = recording.build_log(capture, t0_s=t0_s, duration_s=cfg.duration_s)
+    t0_s, duration_s = driver.window()
+    log = recording.build_log(capture, t0_s=t0_s, duration_s=duration_s)
     metrics = recording.figures(log, cfg.vehicle, metric_start=cfg.metric_start_s,
                                 failed=code != EXIT_OK)
     sim_time = float(log['t'][-1] + (log['t'][1] - log['t'][0])) if log['t'].size > 1 else 0.0
@@ -610,7 +727,7 @@ def _run(cfg, args, overrides_file):
     result['sim_time_s'] = sim_time
     result['wall_time_s'] = time.monotonic() - wall_start
     result['real_time_factor'] = (capture.sim_ns - capture.first_sim_ns) * 1e-9 / wall \
-        if wall > 0 else None
+        if wall > 0 and capture.sim_ns is not None else None
     result['lockstep'] = cfg.lockstep
     result['samples'] = int(log['t'].size)
     warnings = []

@@ -106,4 +106,19 @@ def test_mavlink_plant_parameters_have_no_simulator_settings():
     params = Graph(backend='mavlink', level='attitude',
                    plant={'mavlink.url': 'udpin:127.0.0.1:14551'}).parameters('plant')
     assert params['backend'] == 'mavlink' and params['mavlink.url'] == 'udpin:127.0.0.1:14551'
-    assert 'publish_clock' not in params and 'lockstep_wait_subscribers' not in params
+    for sim_only in ('publish_clock', 'lockstep_wait_subscribers', 'duration_s'):
+        assert sim_only not in params
+
+
+def test_over_an_autopilot_the_loops_run_on_its_stream():
+    """backend mavlink: loops on each odometry at the stream rate; the trajectory waits for
+    ~/start and is flown from where the vehicle hovers."""
+    graph = Graph(backend='mavlink', level='rates', scenario='circle', stream_rate_hz=50.0)
+    traj = graph.parameters('trajectory')
+    assert traj['start_on_request'] is True and traj['anchor'] == 'odom'
+    assert traj['rate_hz'] == 50.0 and traj['kind'] == 'circle'
+    for node in ('position_controller', 'attitude_controller'):
+        params = graph.parameters(node)
+        assert params['trigger'] == 'odom' and params['rate_hz'] == 50.0
+    assert graph.parameters('plant')['mavlink.stream_rate_hz'] == 50.0
+    assert 'start_on_request' not in Graph(scenario='circle').parameters('trajectory')

@@ -15,6 +15,8 @@ from quad_fntsmc.core.vehicle import VehicleParams
 from quad_fntsmc.errors import ConfigError
 
 _HELIX = {'center': (0.0, 0.0), 'z0': 1.0, 'radius': 1.0, 'omega': 0.5, 'climb_rate': 0.1}
+_FAST_R, _FAST_V, _FAST_RAMP = 1.5, 2.0, 2.0        # [m], [m/s], [s]
+_FAST_LAP = 2.0 * math.pi * _FAST_R / _FAST_V       # [s]
 
 # algorithm.md 6.2: d_t = [0.8 sin 0.8t, 0.8 cos 0.8t, 0.5 sin t] m/s^2,
 #                   d_a = [3 sin 2t, 3 cos 2t, sin t] rad/s^2, from t = 10 s
@@ -127,6 +129,13 @@ def _build():
                  disturbance=Disturbance(wind_mean=(3.0, 1.0, 0.0), gust_intensity=1.0,
                                          gust_length=50.0, seed=7),
                  initial_state=hover_point, seed=2),
+        Scenario('circle_fast', 'circle of radius 1.5 m at 2 m/s, 5 m up, the speed ramped in '
+                 'over 2 s, two laps; figures skip the first half lap (the circle of the MAVLink '
+                 'benchmark, benchmarks/bench_sitl_circle.py)',
+                 'circle', {'center': (0.0, 0.0, 5.0), 'radius': _FAST_R,
+                            'omega': _FAST_V / _FAST_R, 'ramp': _FAST_RAMP},
+                 duration=_FAST_RAMP + 2 * _FAST_LAP, metric_start=_FAST_RAMP / 2 + _FAST_LAP / 2,
+                 initial_state=State(position=(_FAST_R, 0.0, 5.0))),
     ]
     return {s.name: s for s in sc}
 

@@ -21,11 +21,12 @@ Failsafes (:meth:`Bridge.check`, run by a watchdog thread at ``WATCHDOG_HZ``):
   longer published (the controllers' odometry watchdogs take over) and nothing is streamed; when
   the link comes back odometry flows again, but streaming only restarts on an explicit
   :meth:`Bridge.track`;
-- our setpoint older than ``setpoint_timeout_s`` or not executable while tracking: streaming
-  stops and the autopilot is commanded into its own hold (or land) mode; old setpoints are never
-  re-sent;
-- the mode changed away from the offboard mode while tracking (RC takeover, the autopilot's own
-  failsafe): streaming stops, the change is respected, never fought.
+- our setpoint older than ``setpoint_timeout_s`` while the autopilot's samples still arrive, or
+  not executable, while tracking: streaming stops and the autopilot is commanded into its own
+  hold (or land) mode; old setpoints are never re-sent;
+- any mode but the offboard mode while tracking (once the switch to it is confirmed: an RC
+  takeover, the autopilot's own failsafe): streaming stops, the change is respected, never
+  fought.
 
 Flight logic (blocking, with timeouts, each returning an :class:`Outcome` with the autopilot's
 reason on refusal): :meth:`wait_ready`, :meth:`arm`, :meth:`disarm`, :meth:`takeoff`,
@@ -51,10 +52,9 @@ ATTITUDE_MAX_AGE_MS = 100
 """An odometry sample pairs a position with an attitude at most this much older [ms]."""
 GUID_OPTIONS_THRUST_BIT = 8
 """ArduCopter GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate."""
-PX4_STREAM_LEAD_S = 1.0
-"""PX4: the setpoint stream runs this long before the switch to OFFBOARD (proof of life)."""
-OWN_MODE_CHANGE_S = 2.0
-"""A mode change within this long after one we commanded is ours, not a takeover."""
+PX4_STREAM_LEAD_S = 1.2
+"""PX4: setpoints go out this long before the switch to OFFBOARD (its docs ask for > 1 s of
+proof of life)."""
 
 # message ids and enums (common.xml), named here so the bridge reads without pymavlink's module
 MSG = {'HEARTBEAT': 0, 'SYS_STATUS': 1, 'GPS_RAW_INT': 24, 'ATTITUDE_QUATERNION': 31,
@@ -105,7 +105,7 @@ class BridgeConfig:
     stream_rate_hz: float = 50.0
     heartbeat_timeout_s: float = 3.5
     stream_timeout_s: float = 0.5
-    setpoint_timeout_s: float = 0.3
+    setpoint_timeout_s: float = 0.5
     failsafe_action: str = 'hold'
     set_guid_options: bool = False
     takeoff_altitude_m: float = 5.0
@@ -231,7 +231,8 @@ class Bridge:
         self.hover = config.hover_thrust
         self.tilt_max = config.tilt_max_rad
         self.last_setpoint_wall = None
-        self.own_mode_change_wall = None
+        self.entering = False           # tracking, but the offboard mode is not confirmed yet
+        self.stream_since = None        # when the first setpoint of this tracking went out
         self.counts = {'setpoints_in': 0, 'setpoints_sent': 0, 'setpoints_dropped': 0,
                        'tilt_clipped': 0, 'odometry': 0, 'duplicates': 0, 'link_losses': 0}
         self._stop = threading.Event()
@@ -346,8 +347,9 @@ class Bridge:
             previous = v.mode
             v.mode, v.armed, v.system_status = mode, armed, msg.system_status
             v.heartbeat_wall = time.monotonic()
-            if changed and self.tracking and mode != self.flavour.offboard_mode and \
-                    not self._own_mode_change():
+            # every heartbeat, not only a change: once in the offboard mode, any other mode
+            # while tracking is someone else's (a pilot's RC, the autopilot's own failsafe)
+            if self.tracking and not self.entering and mode != self.flavour.offboard_mode:
                 self._stop_tracking(f'mode changed {previous} -> {mode} by the pilot or the '
                                     'autopilot: streaming stopped (not fought)', 'TAKEN_OVER')
         if changed:
@@ -454,6 +456,8 @@ class Bridge:
                 return
             self.link.send(msg)
             self.counts['setpoints_sent'] += 1
+            if self.stream_since is None:
+                self.stream_since = time.monotonic()
 
     def _attitude_target(self, sp):
         """The SET_ATTITUDE_TARGET message of ``sp`` (None if it is not executable)."""
@@ -523,7 +527,10 @@ class Bridge:
                 event = ('warn', f'link back after: {self.reason}; odometry flows again, '
                                  'streaming stays off until track is called')
             elif self.tracking and self.last_setpoint_wall is not None and \
-                    now - self.last_setpoint_wall > cfg.setpoint_timeout_s:
+                    now - self.last_setpoint_wall > cfg.setpoint_timeout_s and \
+                    pos_age < cfg.setpoint_timeout_s:
+                # the autopilot's samples still come, ours do not: the graph's failure (when
+                # both stop, our setpoints stopped with the odometry: the link's, above)
                 self._failsafe(f'no setpoint for {now - self.last_setpoint_wall:.2f} s '
                                f'(> {cfg.setpoint_timeout_s:g} s)')
         if event is not None:
@@ -538,21 +545,20 @@ class Bridge:
         threading.Thread(target=self._set_mode_logged, args=(mode,), daemon=True).start()
 
     def _set_mode_logged(self, mode):
-        outcome = self.set_mode(mode)
+        try:
+            outcome = self.set_mode(mode)
+        except LinkError as exc:            # the link closed or died meanwhile
+            outcome = Outcome(False, f'mode {mode}: {exc}')
         self.sink.log('warn' if outcome.ok else 'error', f'failsafe: {outcome.message}')
         self._publish_status()
 
     def _stop_tracking(self, why, state):
         """(lock held) Stop forwarding setpoints; remember why."""
         was = self.tracking
-        self.tracking = False
+        self.tracking = self.entering = False
         self.state, self.reason = state, why
         if was:
             self.sink.log('error' if state != 'HOLDING' else 'info', why)
-
-    def _own_mode_change(self):
-        return self.own_mode_change_wall is not None and \
-            time.monotonic() - self.own_mode_change_wall < OWN_MODE_CHANGE_S
 
     # ----- status ----------------------------------------------------------------------------
     def status(self):
@@ -610,8 +616,6 @@ class Bridge:
             params = self.flavour.set_mode_params(name)
         except ConfigError as exc:
             return Outcome(False, str(exc))
-        with self.lock:
-            self.own_mode_change_wall = time.monotonic()
         outcome = self._command(CMD_DO_SET_MODE, params, f'mode {name}')
         if not outcome.ok:
             return outcome
@@ -655,8 +659,6 @@ class Bridge:
             home = self.vehicle.home_amsl_m
         if home is None:
             return Outcome(False, 'take-off: no HOME_POSITION from the autopilot')
-        with self.lock:
-            self.own_mode_change_wall = time.monotonic()
         return self._command(CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, home + alt),
                              f'take-off to {alt:g} m')
 
@@ -678,11 +680,20 @@ class Bridge:
         if not self._wait(self._setpoints_fresh, timeout_s):
             return Outcome(False, f'track refused: no setpoint from the graph within '
                                   f'{timeout_s:g} s')
-        if fl.stream_before_mode:
+        with self.lock:
+            # PX4 wants the stream before the switch; ArduPilot ignores it outside GUIDED
+            self.tracking = self.entering = fl.stream_before_mode
+            self.stream_since = None
+            if self.tracking:
+                self.state, self.reason = 'TRACKING', f'streaming before {fl.offboard_mode}'
+        if fl.stream_before_mode and not self._wait(
+                lambda: self.stream_since is not None and
+                time.monotonic() - self.stream_since >= PX4_STREAM_LEAD_S,
+                PX4_STREAM_LEAD_S + timeout_s):
             with self.lock:
-                self.tracking = True
-                self.state, self.reason = 'TRACKING', 'streaming before OFFBOARD'
-            time.sleep(PX4_STREAM_LEAD_S)
+                self._stop_tracking(f'the stream stopped before {fl.offboard_mode} '
+                                    f'({self.reason})', 'CONNECTED')
+            return Outcome(False, f'track: {self.reason}')
         if self.vehicle.mode != fl.offboard_mode:
             outcome = self.set_mode(fl.offboard_mode)
             if not outcome.ok:
@@ -693,7 +704,7 @@ class Bridge:
             if fl.stream_before_mode and not self.tracking:
                 return Outcome(False, f'track: the stream stopped before {fl.offboard_mode} '
                                       f'({self.reason})')
-            self.tracking = True
+            self.tracking, self.entering = True, False
             self.state, self.reason = 'TRACKING', ''
         self._publish_status()
         return Outcome(True, f'tracking in {fl.offboard_mode}')

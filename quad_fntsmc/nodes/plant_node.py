@@ -5,7 +5,8 @@ which also drives ``/clock`` and ``ground_truth/odom``; ``mavlink``: an autopilo
 command it is flown with: ``wrench`` (``wrench_cmd`` from attitude_controller), ``attitude``
 (``attitude_setpoint`` from position_controller; no attitude node runs) or ``rates``
 (``rates_cmd`` from attitude_controller with ``output: rates``). A level or lockstep that the
-backend does not have is refused at start-up with the reason (docs/interfaces.md).
+backend does not have is refused at start-up with the reason (docs/interfaces.md). What RViz
+shows of the vehicle (``/tf``, ``~/marker``, ``~/track``) comes from ``nodes/visuals.py``.
 """
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -19,6 +20,7 @@ from quad_fntsmc.nodes.backends import (BACKENDS, Level, Wrench, backend_class,
                                         check_capabilities, parse_level)
 from quad_fntsmc.nodes.common import DIAGNOSTICS_PERIOD_S, declare_common, run, wall_timer
 from quad_fntsmc.nodes.params import declare, warn_unknown_overrides
+from quad_fntsmc.nodes.visuals import Visuals
 
 COMMAND_TOPICS = {
     Level.WRENCH: (WrenchStamped, 'wrench_cmd'),
@@ -53,6 +55,7 @@ class PlantNode(Node):
         cls = backend_class(name)
         check_capabilities(name, cls.capabilities, self.level, self.lockstep)
         self.backend = cls(self, scenario)
+        self.visuals = Visuals(self)
         warn_unknown_overrides(self)
         self.dropped = self.malformed = 0
         pose_var, twist_var = self.backend.noise_variances()
@@ -83,6 +86,7 @@ class PlantNode(Node):
         if msg is None:
             return False
         self.odom_pub.publish(msg)
+        self.visuals.update(x, stamp_ns)
         return True
 
     def publish_status(self, values):

@@ -366,8 +366,8 @@ class TrajectoryNode(Node):
 
     def _set_source(self, source):
         self.source = source
-        if self.path_pub.get_subscription_count() == 0 or not self.path_horizon_s:
-            return
+        if not self.path_horizon_s:
+            return      # latched: sent whether or not anyone listens yet
         t0 = self.t_last_ns * 1e-9 if self.t_last_ns is not None else source.t0
         t = t0 + np.linspace(0.0, self.path_horizon_s, PATH_POINTS)
         r = np.atleast_2d(source.sample(t))

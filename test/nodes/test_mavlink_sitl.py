@@ -124,7 +124,7 @@ def test_takeoff_and_circle(flight):
 
 
 def test_lost_setpoints_hand_control_to_brake(flight):
-    """Our setpoints stop (the position controller dies): within the 0.3 s setpoint timeout
+    """Our setpoints stop (the position controller dies): within the 0.5 s setpoint timeout
     the bridge stops streaming and puts ArduPilot in BRAKE; nothing resumes on its own."""
     probe = flight['probe']
     if (status(probe) or {}).get('tracking') != 'true':

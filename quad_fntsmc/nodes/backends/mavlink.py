@@ -52,7 +52,7 @@ BRIDGE_PARAMS = (
      'LINK_LOST [s]', 0.05, 60.0),
     ('stream_timeout_s', 0.5, 'the position stream older than this -> LINK_LOST [s]', 0.02,
      60.0),
-    ('setpoint_timeout_s', 0.3, 'our setpoint older than this while tracking -> failsafe_action '
+    ('setpoint_timeout_s', 0.5, 'our setpoint older than this while tracking -> failsafe_action '
      '[s]', 0.02, 60.0),
     ('failsafe_action', 'hold', "what the autopilot does when our setpoints stop: 'hold' or "
      "'land'", None, None),
