@@ -30,6 +30,16 @@ from typing import Mapping, NamedTuple, Optional
 LEVELS = ('wrench', 'attitude', 'rates')
 
 
+AUTOPILOT_POSITION_GAINS = {'rbfnn.gamma': [10.0, 10.0, 10.0]}
+"""Position-loop gains of ``fntsmc_rbfnn`` over an autopilot: the RBFNN learns at half its
+default rate (20). There the loop sits on the autopilot's attitude loop and on the latency of the
+link and the graph (odometry stamp to setpoint at the bridge: 14-20 ms median, 60-120 ms peaks
+on this 2-core machine). Against ArduPilot SITL the default rate went unstable (oscillation
+growing from 1 cm to 1 m in hover and on the circle) with 30 ms of extra delay, and on a loaded
+machine without any; at 10 the circle flies at 1.6 cm both without and with +30 ms (docs/
+mavlink.md). Deriving it from a declared inner-loop lag is the gain-scheduling work."""
+
+
 class NodeSpec(NamedTuple):
     """One node: its name (= the ``ros2 run`` executable) and module in quad_fntsmc.nodes."""
 
@@ -108,6 +118,8 @@ class Graph:
             p['controller'] = self.controller
             if autopilot:
                 p.update({'rate_hz': float(self.stream_rate_hz), 'trigger': 'odom'})
+                if node == 'position_controller' and self.controller == 'fntsmc_rbfnn':
+                    p.update(AUTOPILOT_POSITION_GAINS)
             p.update(self.controllers)
         if node == 'attitude_controller':
             p['output'] = 'rates' if self.level == 'rates' else 'wrench'

@@ -402,8 +402,9 @@ class Monitor:
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('launch_monitor', namespace=cfg.namespace,
                                       context=self.context, enable_rosout=False)
-        # over an autopilot the figures come from its estimate (odom), a record-only stream
-        self.capture = recording.Capture(recording.streams(record or cfg.backend == 'mavlink'))
+        # over an autopilot (no ground truth) the figures come from its estimate, odom
+        self.truth = 'odom' if cfg.backend == 'mavlink' else 'ground_truth'
+        self.capture = recording.Capture(recording.streams(record, self.truth), self.truth)
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -716,7 +717,8 @@ def _run(cfg, args, overrides_file):
 
     # figures ----------------------------------------------------------------------------------
     t0_s, duration_s = driver.window()
-    log = recording.build_log(capture, t0_s=t0_s, duration_s=duration_s)
+    log = recording.build_log(capture, t0_s=t0_s, duration_s=duration_s, level=cfg.level,
+                              truth=monitor.truth)
     metrics = recording.figures(log, cfg.vehicle, metric_start=cfg.metric_start_s,
                                 failed=code != EXIT_OK)
     sim_time = float(log['t'][-1] + (log['t'][1] - log['t'][0])) if log['t'].size > 1 else 0.0

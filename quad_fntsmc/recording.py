@@ -63,9 +63,18 @@ STREAMS = (
 )
 
 
-def streams(record):
-    """The streams to subscribe: the figures' ones, plus the record-only ones when ``record``."""
-    return tuple(s for s in STREAMS if s.metrics or record)
+TRUTH = ('ground_truth', 'odom')
+"""What a run is scored against: the simulator's true state (``ground_truth/odom``) or, over an
+autopilot that has no ground truth, its own estimate (``odom``)."""
+
+
+def streams(record, truth='ground_truth'):
+    """The streams to subscribe: the figures' ones (with the ``truth`` stream), plus the
+    record-only ones when ``record``."""
+    if truth not in TRUTH:
+        msg = f'truth: {truth!r} is not one of {list(TRUTH)}'
+        raise ConfigError(msg)
+    return tuple(s for s in STREAMS if s.metrics or record or s.key == truth)
 
 
 def message_class(msgtype):
@@ -85,11 +94,12 @@ def cdr_stamp_ns(data):
 class Capture:
     """Raw messages per stream, as ``(bag_timestamp_ns, wall_ns, bytes)``, plus the sim clock.
 
-    ``sim_ns`` follows ``/clock`` and the stamps of ``ground_truth/odom`` (the plant's time).
+    ``sim_ns`` follows ``/clock`` and the stamps of the ``truth`` stream (the plant's time).
     """
 
-    def __init__(self, stream_list):
+    def __init__(self, stream_list, truth='ground_truth'):
         self.streams = {s.key: s for s in stream_list}
+        self.time_keys = ('clock', truth)
         self.messages = {s.key: [] for s in stream_list}
         self.sim_ns = None
         self.first_sim_ns = None
@@ -101,7 +111,7 @@ class Capture:
         """Store one message (called from the subscription callback: keep it cheap)."""
         stream = self.streams[key]
         stamp = cdr_stamp_ns(data) if (stream.stamped or key == 'clock') else None
-        if key in ('ground_truth', 'clock') and stamp is not None:
+        if key in self.time_keys and stamp is not None:
             if self.sim_ns is None or stamp > self.sim_ns:
                 self.sim_ns = stamp
             if self.first_sim_ns is None:
@@ -255,15 +265,48 @@ def attitude_error(q, qd):
     return 2.0 * np.arccos(np.minimum(d, 1.0))
 
 
-def build_log(capture, t0_s=0.0, duration_s=None):
-    """Per-control-step arrays joined on the ``ground_truth/odom`` stamps (sim-log names).
+def _translation_z(m):
+    return m.points[0].transforms[0].translation.z
+
+
+COMMAND_THRUST = {'wrench': ('wrench', lambda m: m.wrench.force.z),
+                  'attitude': ('attitude_setpoint', _translation_z),
+                  'rates': ('rates', _translation_z)}
+"""Per command level (docs/interfaces.md): the stream whose thrust [N] the plant is flown with
+and how to read it. Only ``wrench`` carries a torque; at the other levels it is the inner
+loop's (an autopilot's, or the sim backend's) and is not on the graph."""
+
+
+def _command(capture, level):
+    """(t [s], thrust (n,) [N], torque (n, 3) [N m] or None) of the command stream of
+    ``level``."""
+    if level not in COMMAND_THRUST:
+        msg = f'level: {level!r} is not one of {list(COMMAND_THRUST)}'
+        raise ConfigError(msg)
+    key, thrust = COMMAND_THRUST[level]
+    fields = {'thrust': thrust}
+    if level == 'wrench':
+        fields['torque'] = lambda m: _v3(m.wrench.torque)
+    t, cmd = _decode(capture, key, fields)
+    return t, cmd['thrust'], cmd.get('torque')
+
+
+def build_log(capture, t0_s=0.0, duration_s=None, level='wrench', truth='ground_truth'):
+    """Per-control-step arrays joined on the stamps of the ``truth`` stream (sim-log names):
+    ``ground_truth/odom`` of a simulator, or ``odom`` (the autopilot's estimate) over MAVLink.
 
     Every other stream is sampled with a zero-order hold at each true-state stamp (in lockstep
     the stamps are identical, so this is an exact join); the reference is carried forward from
-    its standing sample by its derivatives (``held_reference``). ``t`` is relative to ``t0_s``;
-    samples before the first reference/wrench or at/after ``duration_s`` are dropped.
+    its standing sample by its derivatives (``held_reference``). ``level`` (``wrench``,
+    ``attitude``, ``rates``: what the plant was commanded with) picks the thrust [N]: from
+    ``wrench_cmd``, ``attitude_setpoint`` or ``rates_cmd`` (translation.z); the torque [N m] is
+    known only at ``wrench`` (NaN otherwise). ``t`` [s] is relative to ``t0_s``; samples before
+    the first reference/command or at/after ``duration_s`` [s] are dropped.
     """
-    t_gt, gt = _decode(capture, 'ground_truth', {
+    if truth not in TRUTH:
+        msg = f'truth: {truth!r} is not one of {list(TRUTH)}'
+        raise ConfigError(msg)
+    t_gt, gt = _decode(capture, truth, {
         'position': lambda m: _v3(m.pose.pose.position),
         'quaternion': lambda m: _quat(m.pose.pose.orientation)})
     t_ref, ref = _decode(capture, 'reference', {
@@ -276,8 +319,7 @@ def build_log(capture, t0_s=0.0, duration_s=None):
         m.points[0].time_from_start.nanosec * 1e-9})
     t_sp, sp = _decode(capture, 'attitude_setpoint', {
         'quaternion_d': lambda m: _quat(m.points[0].transforms[0].rotation)})
-    t_w, w = _decode(capture, 'wrench', {
-        'thrust': lambda m: m.wrench.force.z, 'torque': lambda m: _v3(m.wrench.torque)})
+    t_cmd, thrust, torque = _command(capture, level)
     t_fp, fp = _decode(capture, 'fhat_position', {'v': lambda m: _v3(m.vector)})
     t_fa, fa = _decode(capture, 'fhat_attitude', {'v': lambda m: _v3(m.vector)})
     _, unique = np.unique(t_gt, return_index=True)  # a re-published step counts once
@@ -287,8 +329,8 @@ def build_log(capture, t0_s=0.0, duration_s=None):
            'quaternion': _held(t_gt, gt['quaternion'], t_gt, 4),
            'position_ref': held_reference(t_ref, ref, t_gt),
            'quaternion_d': _held(t_sp, sp['quaternion_d'], t_gt, 4),
-           'thrust': _held(t_w, w['thrust'], t_gt, 1),
-           'torque': _held(t_w, w['torque'], t_gt, 3),
+           'thrust': _held(t_cmd, thrust, t_gt, 1),
+           'torque': _held(t_cmd, torque, t_gt, 3),
            'fhat_position': _held(t_fp, fp['v'], t_gt, 3),
            'fhat_attitude': _held(t_fa, fa['v'], t_gt, 3)}
     t = t_gt - t0_s
@@ -316,20 +358,30 @@ def mixer_saturation(vehicle, thrust, torque):
 
 
 def figures(log, vehicle, metric_start=5.0, failed=False):
-    """The ``sim`` figures (``core.sim.METRIC_KEYS``) of a joined log; ``failed``: a node died."""
+    """The ``sim`` figures (``core.sim.METRIC_KEYS``) of a joined log; ``failed``: a node died.
+
+    Without a torque in the log (levels ``attitude`` and ``rates``: NaN) the torque total
+    variation [N m/s] and the mixer's ``saturated_fraction`` are unknown: NaN (JSON null), not
+    a number made up from a zero torque."""
     from quad_fntsmc.core.sim import DIVERGE_M, compute_metrics
     if log['t'].size == 0:
         return {'rmse_position_m': math.nan, 'max_position_error_m': math.nan,
                 'rmse_attitude_rad': math.nan, 'thrust_tv_n_per_s': math.nan,
                 'torque_tv_nm_per_s': math.nan, 'saturated_fraction': math.nan,
                 'diverged': True}
-    log['saturated'] = mixer_saturation(vehicle, log['thrust'], log['torque'])
+    torque_known = bool(np.isfinite(log['torque']).all())
+    log['saturated'] = mixer_saturation(vehicle, log['thrust'], log['torque']) if torque_known \
+        else np.full(log['t'].size, np.nan)
     err = np.linalg.norm(log['position'] - log['position_ref'], axis=1)
     diverged = bool(failed or not np.all(np.isfinite(log['position']))
                     or np.any(err > DIVERGE_M))
-    return compute_metrics(log['t'], log['position'], log['position_ref'],
-                           log['attitude_error'], log['thrust'], log['torque'],
-                           log['saturated'], metric_start=metric_start, diverged=diverged)
+    out = compute_metrics(log['t'], log['position'], log['position_ref'],
+                          log['attitude_error'], log['thrust'],
+                          log['torque'], log['saturated'] if torque_known else None,
+                          metric_start=metric_start, diverged=diverged)
+    if not torque_known:
+        out['torque_tv_nm_per_s'] = out['saturated_fraction'] = math.nan
+    return out
 
 
 def plot(log, path, title=''):

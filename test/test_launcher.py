@@ -227,6 +227,75 @@ def test_figures_from_a_capture_match_the_definitions():
     assert short['t'].size == 500
 
 
+def _multidof_stream(cap, key, n, thrust, rate=(0.0, 0.0, 0.0), dt=0.002):
+    """Replace stream ``key`` of ``cap`` by n lockstep MultiDOFJointTrajectory messages laid out
+    as ``attitude_setpoint`` / ``rates_cmd``: thrust(k) [N] in translation.z, 0.01 rad tilt
+    about x, ``rate`` [rad/s] in velocities[0].angular."""
+    store = recording.typestore()
+    T = store.types
+    V3, Tw = T['geometry_msgs/msg/Vector3'], T['geometry_msgs/msg/Twist']
+    tilt = T['geometry_msgs/msg/Quaternion'](x=math.sin(0.005), y=0.0, z=0.0, w=math.cos(0.005))
+    zero = V3(x=0.0, y=0.0, z=0.0)
+    cap.messages[key] = []
+    for k in range(n):
+        ns = int(round(k * dt * 1e9))
+        h = T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](
+            sec=ns // 10**9, nanosec=ns % 10**9), frame_id='odom')
+        point = T['trajectory_msgs/msg/MultiDOFJointTrajectoryPoint'](
+            transforms=[T['geometry_msgs/msg/Transform'](
+                translation=V3(x=0.0, y=0.0, z=thrust(k)), rotation=tilt)],
+            velocities=[Tw(linear=zero, angular=V3(x=rate[0], y=rate[1], z=rate[2]))],
+            accelerations=[Tw(linear=zero, angular=zero)],
+            time_from_start=T['builtin_interfaces/msg/Duration'](sec=0, nanosec=0))
+        msg = T['trajectory_msgs/msg/MultiDOFJointTrajectory'](header=h, joint_names=['base_link'],
+                                                              points=[point])
+        cap.add(key, store.serialize_cdr(msg, 'trajectory_msgs/msg/MultiDOFJointTrajectory'), k)
+
+
+@pytest.mark.parametrize('level,key,swing', [('attitude', 'attitude_setpoint', 0.05),
+                                             ('rates', 'rates', 0.02)])
+def test_figures_below_wrench_take_the_levels_thrust_and_no_torque(level, key, swing):
+    """At ``attitude`` / ``rates`` (no wrench_cmd on the graph) the thrust is the level's
+    command stream's translation.z; the torque is unknown: NaN in the log, torque TV and mixer
+    saturation NaN (JSON null); the tracking figures are those of the same flight at wrench."""
+    from quad_fntsmc.core.vehicle import VehicleParams
+    cap = _synthetic_capture()
+    wrench_fig = recording.figures(recording.build_log(cap, duration_s=6.0), VehicleParams())
+    cap.messages['wrench'] = []
+    _multidof_stream(cap, key, 3000, lambda k: 14.7 + (swing if k % 2 else -swing),
+                     rate=(0.1, 0.0, 0.0))
+    log = recording.build_log(cap, duration_s=6.0, level=level)
+    assert log['t'].size == 3000 and log['t'][0] == 0.0
+    assert np.allclose(log['thrust'], 14.7 + np.where(np.arange(3000) % 2, swing, -swing))
+    assert log['torque'].shape == (3000, 3) and np.isnan(log['torque']).all()
+    fig = recording.figures(log, VehicleParams(), metric_start=5.0)
+    assert fig['thrust_tv_n_per_s'] == pytest.approx(2 * swing / 0.002, rel=1e-6)
+    assert math.isnan(fig['torque_tv_nm_per_s']) and math.isnan(fig['saturated_fraction'])
+    for name in ('rmse_position_m', 'max_position_error_m', 'rmse_attitude_rad', 'diverged'):
+        assert fig[name] == wrench_fig[name], name
+    out = json.loads(json.dumps(launcher._finite_or_none(fig), allow_nan=False))
+    assert out['torque_tv_nm_per_s'] is None and out['saturated_fraction'] is None
+
+
+def test_build_log_level_default_and_refusal():
+    """No level: the wrench join (the launcher's call as it is); a capture without wrench_cmd
+    then has no sample (why the launcher must pass its level); an unknown level is refused."""
+    from quad_fntsmc.core.vehicle import VehicleParams
+    from quad_fntsmc.errors import ConfigError
+    cap = _synthetic_capture(n=600)
+    default, explicit = recording.build_log(cap), recording.build_log(cap, level='wrench')
+    assert default.keys() == explicit.keys()
+    assert all(np.array_equal(default[k], explicit[k], equal_nan=True) for k in default)
+    assert np.allclose(default['torque'], [0.01, 0.0, 0.0])
+    _multidof_stream(cap, 'rates', 600, lambda k: 14.7)
+    cap.messages['wrench'] = []
+    assert recording.build_log(cap)['t'].size == 0
+    assert recording.figures(recording.build_log(cap), VehicleParams())['diverged'] is True
+    assert recording.build_log(cap, level='rates')['t'].size == 600
+    with pytest.raises(ConfigError, match="level: 'torque'"):
+        recording.build_log(cap, level='torque')
+
+
 def test_held_reference_rebuilds_the_trajectory_between_samples():
     """A helix sampled at 100 Hz (the lockstep reference of a 100 Hz position loop), read at
     500 Hz: the standing sample carried forward by its derivatives is the trajectory (the

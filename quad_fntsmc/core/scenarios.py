@@ -134,7 +134,7 @@ def _build():
                  'benchmark, benchmarks/bench_sitl_circle.py)',
                  'circle', {'center': (0.0, 0.0, 5.0), 'radius': _FAST_R,
                             'omega': _FAST_V / _FAST_R, 'ramp': _FAST_RAMP},
-                 duration=_FAST_RAMP + 2 * _FAST_LAP, metric_start=_FAST_RAMP / 2 + _FAST_LAP / 2,
+                 duration=11.5, metric_start=_FAST_RAMP / 2 + _FAST_LAP / 2,
                  initial_state=State(position=(_FAST_R, 0.0, 5.0))),
     ]
     return {s.name: s for s in sc}

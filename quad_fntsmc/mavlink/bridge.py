@@ -33,6 +33,7 @@ reason on refusal): :meth:`wait_ready`, :meth:`arm`, :meth:`disarm`, :meth:`take
 :meth:`track`, :meth:`hold`, :meth:`land`, :meth:`wait_disarmed`.
 """
 
+import collections
 import math
 import threading
 import time
@@ -52,6 +53,8 @@ ATTITUDE_MAX_AGE_MS = 100
 """An odometry sample pairs a position with an attitude at most this much older [ms]."""
 GUID_OPTIONS_THRUST_BIT = 8
 """ArduCopter GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate."""
+LATENCY_WINDOW = 250
+"""Setpoint latencies kept for the status figures (5 s at the 50 Hz stream)."""
 PX4_STREAM_LEAD_S = 1.2
 """PX4: setpoints go out this long before the switch to OFFBOARD (its docs ask for > 1 s of
 proof of life)."""
@@ -231,6 +234,7 @@ class Bridge:
         self.hover = config.hover_thrust
         self.tilt_max = config.tilt_max_rad
         self.last_setpoint_wall = None
+        self.latency_s = collections.deque(maxlen=LATENCY_WINDOW)
         self.entering = False           # tracking, but the offboard mode is not confirmed yet
         self.stream_since = None        # when the first setpoint of this tracking went out
         self.counts = {'setpoints_in': 0, 'setpoints_sent': 0, 'setpoints_dropped': 0,
@@ -441,13 +445,17 @@ class Bridge:
                  'ODOMETRY': _on_odometry}
 
     # ----- outbound --------------------------------------------------------------------------
-    def setpoint(self, setpoint):
+    def setpoint(self, setpoint, stamp_ns=None):
         """A setpoint of the graph (core AttitudeSetpoint: thrust [N], q_d ENU/FLU (x, y, z, w),
-        body rate FLU [rad/s]; for the ``rates`` level the rate is the command). Sent on only
-        while tracking; a non-executable one stops the stream (failsafe)."""
+        body rate FLU [rad/s]; for the ``rates`` level the rate is the command), computed for the
+        odometry sample stamped ``stamp_ns`` (the sink's clock; None: unknown). Its age here is
+        the graph's latency on top of the link's, reported in :meth:`status`. Sent on only while
+        tracking; a non-executable one stops the stream (failsafe)."""
         with self.lock:
             self.counts['setpoints_in'] += 1
             self.last_setpoint_wall = time.monotonic()
+            if stamp_ns is not None:
+                self.latency_s.append((self.now_ns() - stamp_ns) * 1e-9)
             if not self.tracking:
                 return
             msg = self._attitude_target(setpoint)
@@ -573,6 +581,10 @@ class Bridge:
                     'estimator_ok': v.ekf_ok if v.ekf_ok is not None else v.position_valid,
                     'position_valid': v.position_valid, 'link_ok': not self.link_lost,
                     'tracking': self.tracking, 'level': self.config.level,
+                    # odometry stamp -> its setpoint here [s], over the last LATENCY_WINDOW
+                    'latency_p50_s': float(np.median(self.latency_s)) if self.latency_s
+                    else math.nan,
+                    'latency_max_s': max(self.latency_s) if self.latency_s else math.nan,
                     'hover_thrust': self.hover, 'tilt_max_rad': self.tilt_max,
                     'heartbeat_age_s': math.inf if v.heartbeat_wall is None
                     else now - v.heartbeat_wall,

@@ -1,16 +1,27 @@
-"""attitude_controller node: attitude setpoint + odometry in, thrust + torque (WrenchStamped) out.
+"""attitude_controller node: attitude setpoint + odometry in, thrust + torque (``wrench_cmd``) or
+thrust + body rates (``rates_cmd``) out.
 
-Thin wrapper of ``core.controllers.make_attitude_controller`` (docs/interfaces.md). Real time: on
-each ``odom`` (``trigger: odom``, at most ``rate_hz``) or a ``rate_hz`` timer, on the latest
-inputs. Lockstep: runs on ``odom`` t_k with the setpoint that stands at t_k (stamped t_k, or an
-earlier one whose ``time_from_start`` reaches past t_k) and publishes ``wrench_cmd`` stamped t_k.
-Failsafes: LEVEL_DESCENT (setpoint stale), BLIND_DESCENT (odometry stale or invalid).
+Thin wrapper of ``core.controllers.make_attitude_controller`` (docs/interfaces.md). ``output``
+picks what the loop commands: ``wrench`` (the half's ``update``: thrust [N] + torque [N m] as a
+WrenchStamped, for the plant's mixer) or ``rates`` (the half's ``rates``: thrust [N] + body rate
+[rad/s FLU] as a MultiDOFJointTrajectory laid out as ``attitude_setpoint``, for an autopilot's
+rate loop; the rotation is the attitude aimed at, informational). Real time: on each ``odom``
+(``trigger: odom``, at most ``rate_hz``) or a ``rate_hz`` timer, on the latest inputs, stamped
+with the odometry it answers (timer: node time). Lockstep: runs on ``odom`` t_k with the setpoint
+that stands at t_k (stamped t_k, or an earlier one whose ``time_from_start`` reaches past t_k)
+and publishes the command stamped t_k. Failsafes: LEVEL_DESCENT (setpoint stale: level attitude
+at the current yaw through the same law, land thrust), BLIND_DESCENT (odometry stale or invalid,
+or an invalid core output: zero torque / zero rates, land thrust).
 """
+
+from typing import Callable, NamedTuple
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from quad_fntsmc.core.controllers import make_attitude_controller
+from quad_fntsmc.core.controllers import RATE_OUTPUT_NAMES, make_attitude_controller
+from quad_fntsmc.core.types import AttitudeSetpoint, State
 from quad_fntsmc.errors import ConfigError
 from quad_fntsmc.nodes import conversions as C
 from quad_fntsmc.nodes.common import decode_input, run, standing
@@ -19,7 +30,43 @@ from quad_fntsmc.nodes.controller_node import (ADAPT_SETTING, CLOCK_STALL_SETTIN
 from quad_fntsmc.nodes.failsafe import AttitudeMode as M, level_setpoint
 from quad_fntsmc.nodes.params import declare
 
-OUTPUTS = ('wrench',)
+_ZERO3 = np.zeros(3)
+
+
+def _rates_cdr(thrust, body_rate, q_d, stamp_ns):
+    """``rates_cmd`` bytes: thrust [N], body rate (3,) [rad/s FLU], attitude q_d (x, y, z, w)
+    (informational), standing for this step only."""
+    return C.setpoint_cdr(AttitudeSetpoint(thrust, q_d, body_rate, _ZERO3, True), stamp_ns, 0)
+
+
+class Output(NamedTuple):
+    """What the loop commands: the topic, the core law and how its command goes out.
+
+    Attributes:
+        msg_type, topic: the published stream.
+        law: the AttitudeController method, ``update`` (-> Command) or ``rates``
+            (-> RatesCommand).
+        vector: the command's 3-vector next to the thrust: ``torque`` [N m] or ``body_rate``
+            [rad/s], both body FLU (zero in BLIND_DESCENT).
+        encode: (thrust [N], vector (3,), q_d (4,), stamp ns) -> CDR bytes.
+        side: the command carries the estimator side streams (fhat, s, weight_norm).
+    """
+
+    msg_type: type
+    topic: str
+    law: str
+    vector: str
+    encode: Callable
+    side: bool
+
+
+OUTPUTS = {
+    'wrench': Output(WrenchStamped, 'wrench_cmd', 'update', 'torque',
+                     lambda thrust, torque, _q, ns: C.wrench_cdr(thrust, torque, ns), True),
+    'rates': Output(MultiDOFJointTrajectory, 'rates_cmd', 'rates', 'body_rate', _rates_cdr,
+                    False),
+}
+"""The ``output`` choices (the plant's command levels ``wrench`` and ``rates``)."""
 
 
 class AttitudeControllerNode(ControllerNode):
@@ -35,7 +82,7 @@ class AttitudeControllerNode(ControllerNode):
     MAKE = staticmethod(make_attitude_controller)
     RATE = ('control_rate_hz', 500.0, 'attitude loop rate [Hz] in real-time mode (lockstep: '
             'every step)', 5000.0)
-    OUTPUT = (WrenchStamped, 'wrench_cmd')
+    OUTPUT = (WrenchStamped, 'wrench_cmd')      # per instance: the chosen output's stream
     FRAME = C.BODY_FRAME
     INPUT = ('attitude_setpoint', 'setpoint')
     MODES = M
@@ -44,15 +91,21 @@ class AttitudeControllerNode(ControllerNode):
     def __init__(self):
         super().__init__('attitude_controller')
         self.sp = None
+        self.law = getattr(self.ctrl, self.out.law)
+        if self.out.law == 'rates' and self.ctrl.name not in RATE_OUTPUT_NAMES:
+            # the core refuses it on the first step: refuse at start-up, with its reason
+            self.law(0.0, State(), level_setpoint(0.0, self.hover))
 
     def _declare_extra(self):
-        self.output = declare(self, 'output', 'wrench', "what the loop commands: 'wrench' "
-                              "(thrust + torque on wrench_cmd, for the plant's mixer) or 'rates' "
-                              '(body rates + thrust on rates_cmd, for an autopilot rate loop)',
-                              read_only=True)
-        if self.output not in OUTPUTS:
-            msg = f'output: {self.output!r} is not one of {list(OUTPUTS)}'
+        output = declare(self, 'output', 'wrench', "what the loop commands: 'wrench' "
+                         "(thrust + torque on wrench_cmd, for the plant's mixer) or 'rates' "
+                         '(body rates + thrust on rates_cmd, for an autopilot rate loop)',
+                         read_only=True)
+        if output not in OUTPUTS:
+            msg = f'output: {output!r} is not one of {list(OUTPUTS)}'
             raise ConfigError(msg)
+        self.out = OUTPUTS[output]
+        self.OUTPUT = (self.out.msg_type, self.out.topic)
 
     # ----- inputs ----------------------------------------------------------------------------
     def _on_odom(self, buf):
@@ -105,25 +158,27 @@ class AttitudeControllerNode(ControllerNode):
             return      # not started: no odometry or no setpoint yet
         mode = self._update_mode()
         descent = self.cfg.land_thrust_factor * self.hover
-        cmd = None
+        target = cmd = None
         if mode == M.NOMINAL:
-            cmd = self.ctrl.update(t, state, sp, adapt=bool(self.cfg.adapt))
+            target, adapt = sp, bool(self.cfg.adapt)
         elif mode == M.LEVEL_DESCENT:
-            cmd = self.ctrl.update(t, state, level_setpoint(C.quaternion_yaw(state.quaternion),
-                                                            descent), adapt=False)
-        if cmd is not None:
+            target, adapt = level_setpoint(C.quaternion_yaw(state.quaternion), descent), False
+        if target is not None:
+            cmd = self.law(t, state, target, adapt=adapt)
             self.rate.tick(t)
-        if cmd is None or not cmd.valid or not C.finite(cmd.thrust, cmd.torque):
+        vector = None if cmd is None else getattr(cmd, self.out.vector)
+        if cmd is None or not cmd.valid or not C.finite(cmd.thrust, vector):
             if cmd is not None:
                 self.invalid += 1
-            thrust, torque, cmd = descent, np.zeros(3), None
+            # zero torque / zero rates: the attitude it has (informational on rates_cmd)
+            thrust, vector, q_d, cmd = descent, _ZERO3, state.quaternion, None
         else:
-            thrust, torque = cmd.thrust, cmd.torque
-        msg = C.wrench_cdr(thrust, torque, stamp_ns)
+            thrust, q_d = cmd.thrust, target.quaternion
+        msg = self.out.encode(thrust, vector, q_d, stamp_ns)
         self.pub.publish(msg)
         if self.lockstep:
             self._answer(stamp_ns, msg)
-        self.side.publish(cmd, stamp_ns)
+        self.side.publish(cmd if self.out.side else None, stamp_ns)
 
 
 def main(args=None):

@@ -2,6 +2,7 @@
 input decoding with counters, a controller's side streams, the lockstep answer cache."""
 
 import os
+import signal
 import sys
 import threading
 
@@ -190,9 +191,31 @@ def _exit_after_shutdown(name):
     return arm
 
 
+def _sigint_without_keyboard_interrupt():
+    """Once rclpy is up, SIGINT only shuts the context down (rclpy's own handler does that).
+
+    Python's default handler would also raise KeyboardInterrupt at whatever bytecode runs next in
+    the main thread. Inside a ctypes callback (numba compiling kernels through llvmlite, seen in
+    CI on a cold cache) that exception is printed as 'Exception ignored' with a traceback and
+    lost. rclpy chains to the Python handler it finds at init, so this one is installed first and
+    raises only until rclpy has been initialised (call the returned function then).
+    """
+    ros_has_it = threading.Event()
+
+    def handler(signum, frame):
+        if not ros_has_it.is_set():
+            raise KeyboardInterrupt
+    signal.signal(signal.SIGINT, handler)
+    return ros_has_it.set
+
+
 def run(node_cls, args=None):
     """Jazzy main(): init, spin, clean shutdown; a ConfigError exits 1 with its message."""
+    handed_over = (_sigint_without_keyboard_interrupt()
+                   if threading.current_thread() is threading.main_thread() else None)
     rclpy.init(args=args)
+    if handed_over is not None:
+        handed_over()
     rclpy.get_default_context().on_shutdown(_exit_after_shutdown(node_cls.__name__))
     node = None
     code = 0

@@ -167,3 +167,24 @@ def test_settings_refused_with_the_reason(change, reason):
     with pytest.raises(ConfigError) as exc:
         BridgeConfig(**change).validate()
     assert reason in str(exc.value)
+
+
+def test_setpoint_latency_is_reported_over_a_window():
+    """Each setpoint's age against the odometry stamp it answers (the graph's latency): median
+    and maximum over the last LATENCY_WINDOW setpoints in the status; unknown (NaN) without
+    stamps."""
+    from quad_fntsmc.mavlink.bridge import LATENCY_WINDOW
+    bridge = _bridge(ARDUPILOT)
+    bridge.link.counters = {}
+    now = [10_000_000_000]
+    bridge.now_ns = lambda: now[0]
+    sp = AttitudeSetpoint(1.5 * G, np.array([0.0, 0.0, 0.0, 1.0]))
+    bridge.setpoint(sp)
+    assert math.isnan(bridge.status()['latency_p50_s'])
+    for k, age_ms in enumerate([500] + [10, 20, 30] * LATENCY_WINDOW):
+        now[0] += 20_000_000
+        bridge.setpoint(sp, now[0] - age_ms * 1_000_000)
+    status = bridge.status()
+    assert status['latency_p50_s'] == pytest.approx(0.020)
+    assert status['latency_max_s'] == pytest.approx(0.030)      # the 500 ms one has left
+    assert bridge.counts['setpoints_in'] == 2 + 3 * LATENCY_WINDOW

@@ -176,11 +176,11 @@ class Probe:
         assert self.wait_for(future.done, timeout), f'{name}: no answer within {timeout} s'
         return future.result()
 
-    def diagnostics(self, topic, name_part):
+    def diagnostics(self, topic, name_part, since=0):
         """The newest diagnostics (``diagnostics.parse`` dict) of the node whose name contains
-        ``name_part``, recorded on ``topic``; None if none yet."""
+        ``name_part``, recorded on ``topic`` (from its ``since``-th message on); None if none."""
         from quad_fntsmc.nodes import diagnostics as D
-        for msg in reversed(self.get(topic)):
+        for msg in reversed(self.get(topic)[since:]):
             d = D.parse(msg)
             if name_part in d['name']:
                 return d

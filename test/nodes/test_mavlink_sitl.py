@@ -2,12 +2,16 @@
 
 Skipped unless ``ARDUPILOT_SITL`` names the binary (``.ci/run`` points it at the copy on the CI
 machine). One SITL for the session (``ardupilot_sitl``), at speed 1 after its estimator is ready.
-The tests run in this order on the same vehicle: fly a circle, lose our setpoints, lose the
+The tests run in this order on the same vehicle: the launcher's whole mission (take-off, the
+circle, landing), then a graph of our own that flies a circle, loses our setpoints and loses the
 link (the SITL is killed: it must come last).
 """
 
+import json
 import math
 import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -19,6 +23,8 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from conftest import CONFIG, NodeProcess, Probe, write_params
+
+from quad_fntsmc.graph import AUTOPILOT_POSITION_GAINS
 
 NS = '/apm'
 GRAPH = """
@@ -39,6 +45,7 @@ GRAPH = """
   ros__parameters:
     rate_hz: 50.0
     trigger: odom
+    rbfnn.gamma: {gamma}
 /**/plant:
   ros__parameters:
     backend: mavlink
@@ -56,12 +63,35 @@ def status(probe):
     return {kv.key: kv.value for kv in msgs[-1].values}
 
 
+def test_launcher_flies_the_mission_and_scores_it(ardupilot_sitl, ros_env, warm_core):
+    """``quad-fntsmc launch --backend mavlink``: waits for the estimator, arms, takes off, flies
+    circle_fast (R 1.5 m, 2 m/s) relative to the take-off hover point, lands and disarms, and
+    prints the sim's JSON figures, scored on the autopilot's estimate: RMSE below 3 cm (the
+    benchmark: ~1.4 cm), no torque figure (the autopilot's own), ~50 Hz samples."""
+    proc = subprocess.run(
+        [sys.executable, '-m', 'quad_fntsmc.launcher', '--backend', 'mavlink', '--mavlink-url',
+         ardupilot_sitl.url, '--scenario', 'circle_fast', '--namespace', '/apm_launch',
+         '--json', '--quiet'], env=ros_env, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    out = json.loads(proc.stdout)
+    log = proc.stderr
+    for step in ('waiting for the autopilot', 'take-off to 5 m: accepted', 'tracking in GUIDED',
+                 'plant/land: mode LAND', 'mission: landed'):
+        assert step in log, (step, log[-4000:])
+    assert out['diverged'] is False and out['rmse_position_m'] < 0.03, out
+    assert out['torque_tv_nm_per_s'] is None and out['saturated_fraction'] is None
+    assert out['sim_time_s'] == pytest.approx(11.5, abs=0.3)        # the scenario's duration
+    assert out['samples'] > 40 * out['sim_time_s'], out['samples']
+    assert 'error' not in out and all(n['exit_code'] == 0 for n in out['nodes']), out
+
+
 @pytest.fixture(scope='module')
 def flight(ardupilot_sitl, ros_env, warm_core, rclpy_context, tmp_path_factory):
     """The graph (plant on the SITL, trajectory, position controller) and a probe recording
     its topics, for the whole module: the tests fly one vehicle in turn."""
     params = write_params(tmp_path_factory.mktemp('apm'),
-                          GRAPH.format(omega=SPEED / RADIUS, url=ardupilot_sitl.url))
+                          GRAPH.format(omega=SPEED / RADIUS, url=ardupilot_sitl.url,
+                                       gamma=AUTOPILOT_POSITION_GAINS['rbfnn.gamma']))
     probe = Probe(f'apm_probe_{os.getpid()}')
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -141,24 +171,28 @@ def test_lost_setpoints_hand_control_to_brake(flight):
 
 def test_killed_autopilot_is_a_lost_link(flight):
     """The SITL dies mid-air: within the 0.5 s stream timeout the plant reports LINK_LOST
-    (diagnostics ERROR), odometry stops, and the position controller fails safe (BLIND_HOLD)."""
+    (diagnostics ERROR), odometry stops, and the position controller fails safe (BLIND_HOLD,
+    then BLIND_LAND)."""
     probe = flight['probe']
     if (status(probe) or {}).get('armed') != 'true':
         pytest.skip('needs the flight of test_takeoff_and_circle')
+    diag = f'{NS}/diagnostics'
+    seen = len(probe.get(diag))     # the stopped controller's last diagnostics said NOMINAL
     flight['nodes']['position_controller_node'] = NodeProcess(
         'position_controller_node', flight['env'], NS, (CONFIG, flight['params']))
     ardupilot_sitl = flight['sitl']
-    diag = f'{NS}/diagnostics'
-    assert probe.wait_for(lambda: (probe.diagnostics(diag, 'position_controller') or {}).get(
-        'state') == 'NOMINAL', 20.0)
+
+    def restarted():
+        return (probe.diagnostics(diag, 'position_controller', since=seen) or {}).get('state')
+    assert probe.wait_for(lambda: restarted() == 'NOMINAL', 30.0), restarted()
     ardupilot_sitl.kill()
     t_kill = time.monotonic()
     assert probe.wait_for(lambda: (status(probe) or {}).get('state') == 'LINK_LOST', 3.0), \
         status(probe)
     lost_after = time.monotonic() - t_kill
     assert lost_after < 0.5 + 0.3, lost_after
-    assert probe.wait_for(lambda: (probe.diagnostics(diag, 'position_controller') or {}).get(
-        'state') == 'BLIND_HOLD', 3.0)
+    # BLIND_HOLD, and BLIND_LAND after its hold_time_s (2 s): a loaded machine may show the later
+    assert probe.wait_for(lambda: restarted() in ('BLIND_HOLD', 'BLIND_LAND'), 3.0), restarted()
     plant = probe.diagnostics(diag, '/plant')
     assert probe.wait_for(lambda: (probe.diagnostics(diag, '/plant') or {}).get('level') == 2,
                           2.0), plant

@@ -106,7 +106,7 @@ class MavlinkBackend:
     def command(self, stamp_ns, command, hold_ns):
         """Forward the graph's setpoint (the bridge streams it only while tracking)."""
         if self.bridge is not None:
-            self.bridge.setpoint(command)
+            self.bridge.setpoint(command, stamp_ns)
 
     def noise_variances(self):
         """Unknown: the autopilot's estimate comes without its covariance (zeros)."""
