@@ -17,6 +17,7 @@ import math
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry, Path
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.msg import SetParametersResult
@@ -176,7 +177,14 @@ class TrajectoryNode(Node):
     def _config(self, overrides=None):
         """(kind, params) from the current parameter values and ``overrides`` {name: value}."""
         overrides = overrides or {}
-        get = (lambda n: overrides[n] if n in overrides else self.get_parameter(n).value)
+
+        def get(name):
+            if name in overrides:
+                return overrides[name]
+            try:
+                return self.get_parameter(name).value
+            except ParameterUninitializedException:     # an optional array not given (None)
+                return None
         kind = get('kind')
         if kind not in KIND_PARAMS:
             msg = f'kind: {kind!r} is not one of {sorted(KIND_PARAMS)}'

@@ -141,3 +141,23 @@ def test_restart_of_the_clock_restarts_the_grid(node100):
     assert node100.pub.stamps[-1] == 1000 * MS
     _tick(node100, 1002)
     assert node100.pub.stamps[-2:] == [1000 * MS, 1010 * MS]
+
+
+@pytest.mark.parametrize('scenario', ['hover', 'step', 'circle', 'figure8', 'waypoints'])
+def test_every_scenario_kind_builds_the_cores_trajectory(rclpy_context, scenario):
+    """The node's trajectory of each scenario is the core's (the optional arrays it leaves unset,
+    such as ``waypoints.durations``, are left to the core: an uninitialised parameter is not an
+    error)."""
+    sc = get_scenario(scenario)
+    n = TrajectoryNode(parameter_overrides=[  # as the launcher starts it (kind given too)
+        Parameter('lockstep', value=True), Parameter('scenario', value=scenario),
+        Parameter('kind', value=sc.trajectory_kind)])
+    try:
+        t = np.linspace(0.0, sc.duration, 201)
+        # the node starts its trajectory at its own t = 0 (the scenario's t0 is the offline
+        # simulator's); the rest of the parameters are the scenario's
+        params = {k: v for k, v in sc.trajectory_params.items() if k != 't0'}
+        core = make_trajectory(sc.trajectory_kind, **params)
+        assert np.allclose(n.trajectory.sample(t), core.sample(t), atol=1e-9)
+    finally:
+        n.destroy_node()
