@@ -22,13 +22,11 @@ Usage: ``python benchmarks/bench_levels.py [--scenarios hover,helix] [--levels w
 """
 
 import argparse
-import fcntl
 import json
 import math
 import os
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -36,6 +34,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from quad_fntsmc import launcher  # noqa: E402
+from quad_fntsmc.domain import lock_domain_id  # noqa: E402
 from quad_fntsmc.core.scenarios import SCENARIO_NAMES, get_scenario  # noqa: E402
 from quad_fntsmc.graph import LEVELS  # noqa: E402
 
@@ -44,21 +43,9 @@ START_TIMEOUT_S = 180.0
 
 
 def lock_domain():
-    """(domain id, lock handle): a ROS domain in 1..100 held with the lock files of
-    test/conftest.py (``quad_fntsmc-ros-domain-N.lock`` in the temp dir) while the handle is
-    open; a graph measured in a domain another run uses would be disturbed by it."""
-    start = (os.getpid() + int(time.monotonic() * 1000)) % 100
-    for k in range(100):
-        domain = (start + k) % 100 + 1
-        handle = open(Path(tempfile.gettempdir()) / f'quad_fntsmc-ros-domain-{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        return domain, handle
-    msg = 'no free ROS domain id in 1..100'
-    raise RuntimeError(msg)
+    """(domain id, lock handle): a ROS domain held with the test suite's lock files while the
+    handle is open; a graph measured in a domain another run uses would be disturbed by it."""
+    return lock_domain_id(start=os.getpid() + int(time.monotonic() * 1000))
 
 
 def launch(scenario, level, controller, duration_s):
