@@ -8,7 +8,6 @@ was seen to stall for more than the default 0.3 s setpoint timeout. Every timing
 to the configured value."""
 
 import math
-import socket
 import threading
 import time
 
@@ -23,26 +22,12 @@ from quad_fntsmc.mavlink.bridge import Bridge, BridgeConfig
 from quad_fntsmc.mavlink.link import LinkConfig, dialect as D
 from quad_fntsmc.mavlink.px4_emulator import Px4Emulator
 
+from mavtest import free_port, wait_until
+
 TIMEOUTS = {'setpoint_timeout_s': 0.6, 'stream_timeout_s': 0.8, 'heartbeat_timeout_s': 2.0}
 """Bridge watchdog settings of these tests [s] (defaults 0.3, 0.5, 3.5)."""
 SET_MODE = D.MAV_CMD_DO_SET_MODE
 OFFBOARD_MAIN = 6
-
-
-def free_port():
-    """A UDP port nobody uses right now (bind port 0, read it, let go)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
-
-
-def wait_until(predicate, timeout_s, period=0.01):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(period)
-    return predicate()
 
 
 def yaw_of(q):

@@ -21,6 +21,8 @@ from quad_fntsmc.mavlink.link import Link, LinkConfig
 
 from pymavlink import mavutil  # noqa: I001  (after link: it sets MAVLINK20 first)
 
+from mavtest import free_port, wait_until
+
 D = L.dialect
 KEY = bytes(range(1, 33))
 OTHER_KEY = bytes(range(101, 133))
@@ -32,22 +34,6 @@ def ack(result, before=(), after=(), delay_s=0.0):
 
 
 CRIT, INFO = D.MAV_SEVERITY_CRITICAL, D.MAV_SEVERITY_INFO
-
-
-def free_port(kind=socket.SOCK_DGRAM):
-    """A port nobody uses right now (bind port 0, read it, let go)."""
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
-
-
-def wait_until(predicate, timeout_s=3.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return predicate()
 
 
 class Peer:

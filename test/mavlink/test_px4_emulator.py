@@ -3,7 +3,6 @@
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -18,24 +17,10 @@ from quad_fntsmc.mavlink.flavours import PX4
 from quad_fntsmc.mavlink.link import Link, LinkConfig, dialect as D
 from quad_fntsmc.mavlink.px4_emulator import PARAMS, Px4Emulator
 
+from mavtest import free_port, wait_until
+
 LPN, ATT, ODOM, SYS, EXT, HOME, GPS = 32, 31, 331, 1, 245, 242, 24
 LEVEL_Q = list(frames.quat_enu_flu_to_ned_frd(0.0, 0.0, 0.0, 1.0))   # level, nose east (boot)
-
-
-def free_port():
-    """A UDP port nobody uses right now (bind port 0, read it, let go)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
-
-
-def wait_until(predicate, timeout_s, period=0.01):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(period)
-    return predicate()
 
 
 class Client:
