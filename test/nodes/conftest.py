@@ -207,3 +207,39 @@ def write_params(tmp_path, text, name='params.yaml'):
     path = Path(tmp_path) / name
     path.write_text(text)
     return path
+
+
+NODES = ('trajectory_node', 'position_controller_node', 'attitude_controller_node', 'plant_node')
+
+# real time at reduced rates (2 CPU cores run 4-8 node processes)
+REALTIME = """
+/**:
+  ros__parameters:
+    lockstep: false
+    use_sim_time: false
+/**/attitude_controller:
+  ros__parameters:
+    rate_hz: 250.0
+/**/position_controller:
+  ros__parameters:
+    rate_hz: 50.0
+/**/plant:
+  ros__parameters:
+    control_rate_hz: 250.0
+    physics_rate_hz: 1000.0
+    publish_clock: false
+/**/trajectory:
+  ros__parameters:
+    rate_hz: 50.0
+    kind: {kind}
+"""
+
+
+def start_graph(launch, tmp_path, ns, kind='hover', extra=''):
+    """The four nodes of the real-time graph in ``ns`` (REALTIME + the ``extra`` params file
+    text on top), started with the ``launch`` fixture; {module: NodeProcess}."""
+    name = ns.strip('/')
+    files = [CONFIG, write_params(tmp_path, REALTIME.format(kind=kind), f'{name}.yaml')]
+    if extra:
+        files.append(write_params(tmp_path, extra, f'{name}_extra.yaml'))
+    return {m: launch(m, ns, files) for m in NODES}

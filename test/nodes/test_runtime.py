@@ -11,41 +11,7 @@ from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, Paramet
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from conftest import CONFIG, write_params
-
-
-NODES = ('trajectory_node', 'position_controller_node', 'attitude_controller_node', 'plant_node')
-
-# real time at reduced rates (2 CPU cores run 4-8 node processes)
-REALTIME = """
-/**:
-  ros__parameters:
-    lockstep: false
-    use_sim_time: false
-/**/attitude_controller:
-  ros__parameters:
-    rate_hz: 250.0
-/**/position_controller:
-  ros__parameters:
-    rate_hz: 50.0
-/**/plant:
-  ros__parameters:
-    control_rate_hz: 250.0
-    physics_rate_hz: 1000.0
-    publish_clock: false
-/**/trajectory:
-  ros__parameters:
-    rate_hz: 50.0
-    kind: {kind}
-"""
-
-
-def start_graph(launch, tmp_path, ns, kind='hover', extra=''):
-    name = ns.strip('/')
-    files = [CONFIG, write_params(tmp_path, REALTIME.format(kind=kind), f'{name}.yaml')]
-    if extra:
-        files.append(write_params(tmp_path, extra, f'{name}_extra.yaml'))
-    return {m: launch(m, ns, files) for m in NODES}
+from conftest import start_graph
 
 
 def latest_position(probe, topic):

@@ -9,34 +9,19 @@ from nav_msgs.msg import Odometry, Path
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import Marker
 
-from conftest import CONFIG, write_params
+from conftest import start_graph
 
-GRAPH = """
-/**:
-  ros__parameters:
-    lockstep: false
-    use_sim_time: false
-/**/attitude_controller:
-  ros__parameters:
-    rate_hz: 250.0
-/**/position_controller:
-  ros__parameters:
-    rate_hz: 50.0
+VISUALS = """
 /**/plant:
   ros__parameters:
-    control_rate_hz: 250.0
-    publish_clock: false
     initial.position: [1.0, 0.0, 1.0]
     visuals.track_length: 40
 /**/trajectory:
   ros__parameters:
-    rate_hz: 50.0
-    kind: circle
     circle.radius: 1.0
     circle.omega: 0.5
     path.horizon_s: 12.566
 """
-NODES = ('trajectory_node', 'position_controller_node', 'attitude_controller_node', 'plant_node')
 
 
 def _xyz(p):
@@ -51,7 +36,7 @@ def test_marker_track_and_path_show_the_flight(launch, probe, tmp_path):
     probe.record(Marker, f'{ns}/plant/marker')
     probe.record(Path, f'{ns}/plant/track')
     probe.record(Odometry, f'{ns}/ground_truth/odom')
-    nodes = {m: launch(m, ns, (CONFIG, write_params(tmp_path, GRAPH))) for m in NODES}
+    nodes = start_graph(launch, tmp_path, ns, kind='circle', extra=VISUALS)
 
     def on_circle():        # the reference starts with the first node up: wait for tracking
         tracks = probe.get(f'{ns}/plant/track')
