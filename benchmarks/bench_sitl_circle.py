@@ -10,17 +10,19 @@ reference, skipping the first half lap. SITL at speed 1 (after its estimator is 
 
 1. **Ours**: ``quad-fntsmc launch --backend mavlink --scenario circle_fast`` (take-off by
    ArduPilot, then the trajectory and the FNTSMC + RBFNN position loop over SET_ATTITUDE_TARGET
-   with the body-rate feed-forward, then landing), its figures from the launcher's JSON.
-   Meanwhile a side MAVLink port of the SITL records ATTITUDE_TARGET, the attitude target after
-   ArduPilot's input shaping; its lag behind our commanded attitude (bag of the run) is the
-   cross-correlation peak of roll and pitch.
+   with the body-rate feed-forward and the prediction over the loop's latency, then landing),
+   its figures from the launcher's JSON. Meanwhile a side MAVLink port of the SITL records
+   ATTITUDE_TARGET, the attitude target after ArduPilot's input shaping; its lag behind our
+   commanded attitude (as the run's bag received it) is the cross-correlation peak of roll and
+   pitch.
 2. **ArduPilot's own**: on the side port, GUIDED, arm, take off, and the same circle as
-   SET_POSITION_TARGET_LOCAL_NED (position + velocity + acceleration) at 50 Hz.
+   SET_POSITION_TARGET_LOCAL_NED (position + velocity + acceleration) at 50 Hz. Its kinematic
+   limits are raised for the run (:data:`ARDUPILOT_LIMITS`): at the defaults its shaped target
+   cannot turn on this circle and the vehicle spirals out by 3-4 m.
 
-Status: its one run so far printed 45.5 cm for ours (that launch went into a growing
-oscillation; see the README) and 293 cm for ArduPilot's own, which cannot be right (about 9 cm
-is expected): the second leg is still to be debugged (take-off after our landing, the time base
-of its reference). Do not quote its figures until both legs agree with the tests.
+Measured (2 CPUs, the SITL sharing them; docs/mavlink.md): ours 1.41-1.54 cm, ArduPilot's own
+10.0-10.7 cm; the attitude-target lag -10 to +32 ms (about nothing: the feed-forward takes
+ArduPilot's input shaping out of the loop; without it the issue's client measured ~145 ms).
 """
 
 import argparse
@@ -51,6 +53,12 @@ SCENARIO = 'circle_fast'
 PORT = 14750
 ATTITUDE_TARGET, LOCAL_POSITION_NED = 83, 32
 POSITION_TARGET_MASK = 0b0000_1100_0000_0000      # use position, velocity, acceleration; no yaw
+# ArduPilot's GUIDED shapes a position target with its kinematic limits, WPNAV_ACCEL (default
+# 250 cm/s^2) and PSC_JERK_XY (5 m/s^3). The circle needs 267 cm/s^2 of centripetal acceleration
+# and 3.6 m/s^3 of jerk: at the defaults the shaped target cannot turn and the vehicle spirals out
+# (3-4 m off). Raised so that its controller is judged on tracking, not on its limits. They do
+# not touch SET_ATTITUDE_TARGET (our leg).
+ARDUPILOT_LIMITS = {'WPNAV_ACCEL': 500, 'PSC_JERK_XY': 20}
 
 
 def _roll_pitch(q_xyzw):
@@ -177,7 +185,7 @@ def main():
     parser.add_argument('--wind', type=float, default=0.0, help='uniform wind [m/s] from north')
     parser.add_argument('--level', default='attitude', choices=('attitude', 'rates'))
     args = parser.parse_args()
-    params = {'GUID_OPTIONS': 8}
+    params = dict(GUID_OPTIONS=8, **ARDUPILOT_LIMITS)
     if args.wind:
         params.update({'SIM_WIND_SPD': args.wind, 'SIM_WIND_DIR': 0, 'SIM_WIND_T': 1,
                        'SIM_WIND_TURB': 0})

@@ -33,6 +33,8 @@
     hold_time_s: 2.0           # [s] BLIND_HOLD before BLIND_LAND
     land_thrust_factor: 0.9    # [-] of nominal hover thrust in BLIND_LAND
     clock_stall_s: 1.0         # [s] wall time without /clock progress -> inputs stale
+    predict_lag_s: 0.0         # [s] prediction over the odometry's age + this dead time (0: off; over an autopilot the graph sets 0.02)
+    predict_max_s: 0.3         # [s] the prediction reaches at most this far past the odometry stamp
     fntsmc.alpha: [0.7142857142857143, 0.7142857142857143, 0.7142857142857143]  # terminal exponent alpha of seed eq. 
     fntsmc.beta: [1.5, 1.5, 1.5]  # manifold gain beta, eq. (8), per axis [x, y, z] [m^(1-alpha)/s] (0, 1e+06]
     fntsmc.sigma: [0.05, 0.05, 0.05]  # half-width of the C1 patch, eq. (9) [m] (0, 10]

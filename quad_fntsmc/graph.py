@@ -30,14 +30,16 @@ from typing import Mapping, NamedTuple, Optional
 LEVELS = ('wrench', 'attitude', 'rates')
 
 
-AUTOPILOT_POSITION_GAINS = {'rbfnn.gamma': [10.0, 10.0, 10.0]}
-"""Position-loop gains of ``fntsmc_rbfnn`` over an autopilot: the RBFNN learns at half its
-default rate (20). There the loop sits on the autopilot's attitude loop and on the latency of the
-link and the graph (odometry stamp to setpoint at the bridge: 14-20 ms median, 60-120 ms peaks
-on this 2-core machine). Against ArduPilot SITL the default rate went unstable (oscillation
-growing from 1 cm to 1 m in hover and on the circle) with 30 ms of extra delay, and on a loaded
-machine without any; at 10 the circle flies at 1.6 cm both without and with +30 ms (docs/
-mavlink.md). Deriving it from a declared inner-loop lag is the gain-scheduling work."""
+AUTOPILOT_POSITION_PARAMS = {'predict_lag_s': 0.02}
+"""Position-controller parameters over an autopilot. There the loop sits on the autopilot's
+attitude loop and on the latency of the link and the graph (odometry stamp to setpoint at the
+bridge: 14-20 ms median, 60-120 ms peaks on this 2-core machine), which cost the adaptive loop
+its phase margin: without prediction the 2 m/s circle on ArduPilot SITL went into a growing
+oscillation with 30 ms of extra delay, or on a loaded machine with none. With
+``predict_lag_s`` the loop runs on the state predicted (``core.predictor``) for when its setpoint
+takes effect: the odometry's measured age plus this dead time of the autopilot's attitude loop
+under the body-rate feed-forward (measured best at 20 ms; 50 and 100 ms fly too, 0.2-0.5 cm
+worse). Figures in docs/mavlink.md, "Latency and prediction"."""
 
 
 class NodeSpec(NamedTuple):
@@ -118,8 +120,8 @@ class Graph:
             p['controller'] = self.controller
             if autopilot:
                 p.update({'rate_hz': float(self.stream_rate_hz), 'trigger': 'odom'})
-                if node == 'position_controller' and self.controller == 'fntsmc_rbfnn':
-                    p.update(AUTOPILOT_POSITION_GAINS)
+                if node == 'position_controller':
+                    p.update(AUTOPILOT_POSITION_PARAMS)
             p.update(self.controllers)
         if node == 'attitude_controller':
             p['output'] = 'rates' if self.level == 'rates' else 'wrench'

@@ -122,12 +122,12 @@ def test_over_an_autopilot_the_loops_run_on_its_stream():
         assert params['trigger'] == 'odom' and params['rate_hz'] == 50.0
     assert graph.parameters('plant')['mavlink.stream_rate_hz'] == 50.0
     assert 'start_on_request' not in Graph(scenario='circle').parameters('trajectory')
-    # the RBFNN of the position loop learns slower over an autopilot, only for fntsmc_rbfnn
-    assert graph.parameters('position_controller')['rbfnn.gamma'] == [10.0, 10.0, 10.0]
-    assert 'rbfnn.gamma' not in graph.parameters('attitude_controller')
-    assert 'rbfnn.gamma' not in Graph(scenario='circle').parameters('position_controller')
-    assert 'rbfnn.gamma' not in Graph(backend='mavlink', level='attitude',
-                                      controller='pid').parameters('position_controller')
+    # over an autopilot the position loop predicts over its dead time, whatever the controller
+    assert graph.parameters('position_controller')['predict_lag_s'] == 0.02
+    assert Graph(backend='mavlink', level='attitude',
+                 controller='pid').parameters('position_controller')['predict_lag_s'] == 0.02
+    assert 'predict_lag_s' not in graph.parameters('attitude_controller')
+    assert 'predict_lag_s' not in Graph(scenario='circle').parameters('position_controller')
     # a user's own setting wins
-    mine = Graph(backend='mavlink', level='attitude', controllers={'rbfnn.gamma': [5.0] * 3})
-    assert mine.parameters('position_controller')['rbfnn.gamma'] == [5.0] * 3
+    mine = Graph(backend='mavlink', level='attitude', controllers={'predict_lag_s': 0.1})
+    assert mine.parameters('position_controller')['predict_lag_s'] == 0.1

@@ -8,13 +8,19 @@ is due and ``odom`` t_k and the ``reference`` that stands at t_k (stamped t_k, o
 past t_k by its ``time_from_start``) are both in; the setpoint stamped t_k carries in
 ``time_from_start`` how long it stands (until the next due step), so the attitude loop goes on
 without waiting for this node in between. Failsafes: HOLD, BLIND_HOLD -> BLIND_LAND.
+
+Prediction (``predict_lag_s`` > 0, set over an autopilot): the loop runs on the state predicted
+(``core.predictor``) for the moment its setpoint takes effect, ``predict_lag_s`` after it
+leaves, with the odometry's age (node time - stamp; 0 in lockstep) on top, and on the
+reference at that moment.
 """
 
 
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from quad_fntsmc.core.controllers import make_position_controller
-from quad_fntsmc.core.types import Reference
+from quad_fntsmc.core.predictor import StatePredictor
+from quad_fntsmc.core.types import Reference, State
 from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D
 from quad_fntsmc.nodes.common import DUE_TOLERANCE_NS, decode_input, run, standing
 from quad_fntsmc.nodes.controller_node import (ADAPT_SETTING, CLOCK_STALL_SETTING, ControllerNode,
@@ -32,6 +38,11 @@ class PositionControllerNode(ControllerNode):
         ('hold_time_s', 2.0, 'BLIND_HOLD duration before BLIND_LAND [s]', 0.0, 600.0),
         land_setting('BLIND_LAND'),
         CLOCK_STALL_SETTING,
+        ('predict_lag_s', 0.0, 'prediction: dead time from a setpoint leaving this node to the '
+         "vehicle's acceleration following it (an autopilot's attitude loop and link) [s]; 0: "
+         'no prediction', 0.0, 0.5),
+        ('predict_max_s', 0.3, 'prediction: at most this far past the odometry stamp [s]', 0.0,
+         1.0),
     ]
     MAKE = staticmethod(make_position_controller)
     RATE = ('position_rate_hz', 100.0, 'position loop rate [Hz] (lockstep: due every 1/rate_hz '
@@ -47,6 +58,8 @@ class PositionControllerNode(ControllerNode):
         self.ref_ns = self.ref_hold_ns = 0
         self.yaw = 0.0
         self.next_due_ns = None
+        self.state_ns = 0
+        self.predictor = StatePredictor(self.cfg.predict_lag_s, self.cfg.predict_max_s)
 
     def _level(self, mode):
         return D.ERROR if mode == M.BLIND_LAND else super()._level(mode)
@@ -73,7 +86,7 @@ class PositionControllerNode(ControllerNode):
         stamp, state = decode_input(self, C.state_from_odometry_cdr, buf)
         if state is None:
             return
-        self.state = state
+        self.state, self.state_ns = state, stamp
         self.yaw = C.quaternion_yaw(state.quaternion)
         self.odom_wd.feed(self.clock.now())
         if self.lockstep:
@@ -124,6 +137,21 @@ class PositionControllerNode(ControllerNode):
         dt_ns = min(max(t_ns - self.ref_ns, -self.ref_hold_ns), self.ref_hold_ns)
         return self.ref.advanced(dt_ns * 1e-9) if dt_ns else self.ref
 
+    def _predicted(self, stamp_ns, state, ref):
+        """Prediction on: (state, reference) carried from the state's odometry stamp to the
+        moment the setpoint takes effect, and the setpoint's issue time [s] (node time;
+        lockstep: the step's stamp ``stamp_ns``). Off: as given."""
+        pred = self.predictor
+        pred.lag_s, pred.max_horizon_s = self.cfg.predict_lag_s, self.cfg.predict_max_s
+        now_s = (stamp_ns if self.lockstep else self.get_clock().now().nanoseconds) * 1e-9
+        if pred.lag_s <= 0.0:
+            return state, ref, now_s
+        t_meas = (stamp_ns if self.lockstep else self.state_ns) * 1e-9
+        t_to = pred.horizon(t_meas, now_s + pred.lag_s)
+        p, v = pred.predict(t_meas, state.position, state.velocity, t_to)
+        moved = State(p, v, state.quaternion, state.angular_velocity)
+        return moved, ref.advanced(t_to - stamp_ns * 1e-9), now_s      # ref stands at stamp_ns
+
     # ----- loop ------------------------------------------------------------------------------
     def _update_mode(self):
         now = self._now()
@@ -153,9 +181,13 @@ class PositionControllerNode(ControllerNode):
         info = None
         if mode in (M.NOMINAL, M.HOLD):
             ref = ref if mode == M.NOMINAL else self.hold_ref
+            state, ref, issued = self._predicted(stamp_ns, state, ref)
             sp, info = self.ctrl.update(t, state, ref, adapt=bool(self.cfg.adapt))
+            if self.predictor.lag_s > 0.0 and C.finite(info.u_p, info.fhat):
+                self.predictor.record(issued, info.u_p + info.fhat)
             self.rate.tick(t)
         else:
+            self.predictor.reset()
             factor = 1.0 if mode == M.BLIND_HOLD else self.cfg.land_thrust_factor
             sp = level_setpoint(self.yaw, factor * self.hover)
         if not sp.valid or not C.finite(sp.thrust, sp.quaternion, sp.body_rate, sp.body_accel):

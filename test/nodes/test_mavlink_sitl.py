@@ -24,7 +24,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from conftest import CONFIG, NodeProcess, Probe, write_params
 
-from quad_fntsmc.graph import AUTOPILOT_POSITION_GAINS
+from quad_fntsmc.graph import AUTOPILOT_POSITION_PARAMS
 
 NS = '/apm'
 GRAPH = """
@@ -45,7 +45,7 @@ GRAPH = """
   ros__parameters:
     rate_hz: 50.0
     trigger: odom
-    rbfnn.gamma: {gamma}
+{autopilot}
 /**/plant:
   ros__parameters:
     backend: mavlink
@@ -91,7 +91,9 @@ def flight(ardupilot_sitl, ros_env, warm_core, rclpy_context, tmp_path_factory):
     its topics, for the whole module: the tests fly one vehicle in turn."""
     params = write_params(tmp_path_factory.mktemp('apm'),
                           GRAPH.format(omega=SPEED / RADIUS, url=ardupilot_sitl.url,
-                                       gamma=AUTOPILOT_POSITION_GAINS['rbfnn.gamma']))
+                                       autopilot='\n'.join(
+                                           f'    {k}: {v}' for k, v in
+                                           AUTOPILOT_POSITION_PARAMS.items())))
     probe = Probe(f'apm_probe_{os.getpid()}')
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
