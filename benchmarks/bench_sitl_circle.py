@@ -20,9 +20,10 @@ reference, skipping the first half lap. SITL at speed 1 (after its estimator is 
    limits are raised for the run (:data:`ARDUPILOT_LIMITS`): at the defaults its shaped target
    cannot turn on this circle and the vehicle spirals out by 3-4 m.
 
-Measured (2 CPUs, the SITL sharing them; docs/mavlink.md): ours 1.41-1.54 cm, ArduPilot's own
-10.0-10.7 cm; the attitude-target lag -10 to +32 ms (about nothing: the feed-forward takes
-ArduPilot's input shaping out of the loop; without it the issue's client measured ~145 ms).
+Measured (2 CPUs, the SITL sharing them; six runs, docs/mavlink.md): ours 1.41-1.54 cm,
+ArduPilot's own 8.5-10.7 cm, the attitude-target lag -10 to +28 ms (about none: the
+feed-forward takes ArduPilot's input shaping out of the loop; without it the issue's client
+measured ~145 ms). ``--wind 3``: ours 1.54 cm, ArduPilot's own 14.2 cm (one run).
 """
 
 import argparse

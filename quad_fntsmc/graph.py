@@ -31,15 +31,14 @@ LEVELS = ('wrench', 'attitude', 'rates')
 
 
 AUTOPILOT_POSITION_PARAMS = {'predict_lag_s': 0.02}
-"""Position-controller parameters over an autopilot. There the loop sits on the autopilot's
-attitude loop and on the latency of the link and the graph (odometry stamp to setpoint at the
-bridge: 14-20 ms median, 60-120 ms peaks on this 2-core machine), which cost the adaptive loop
-its phase margin: without prediction the 2 m/s circle on ArduPilot SITL went into a growing
-oscillation with 30 ms of extra delay, or on a loaded machine with none. With
-``predict_lag_s`` the loop runs on the state predicted (``core.predictor``) for when its setpoint
-takes effect: the odometry's measured age plus this dead time of the autopilot's attitude loop
-under the body-rate feed-forward (measured best at 20 ms; 50 and 100 ms fly too, 0.2-0.5 cm
-worse). Figures in docs/mavlink.md, "Latency and prediction"."""
+"""Position-controller parameters over an autopilot, for any controller. There the loop sits on
+the autopilot's attitude loop and on the latency of the link and the graph (odometry stamp to
+setpoint at the bridge: 14-20 ms median, 60-120 ms peaks on this 2-core machine).
+``predict_lag_s``: the loop runs on the state predicted (``core.predictor``) for when its
+setpoint takes effect, the odometry's measured age plus this dead time of the autopilot's
+attitude loop under the body-rate feed-forward (10 ms measured on ArduPilot SITL, plus the
+link). Without it the adaptive loop went into growing oscillations on a loaded machine
+(docs/mavlink.md, "Latency and prediction")."""
 
 
 class NodeSpec(NamedTuple):

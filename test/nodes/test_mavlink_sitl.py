@@ -66,8 +66,8 @@ def status(probe):
 def test_launcher_flies_the_mission_and_scores_it(ardupilot_sitl, ros_env, warm_core):
     """``quad-fntsmc launch --backend mavlink``: waits for the estimator, arms, takes off, flies
     circle_fast (R 1.5 m, 2 m/s) relative to the take-off hover point, lands and disarms, and
-    prints the sim's JSON figures, scored on the autopilot's estimate: RMSE below 3 cm (the
-    benchmark: ~1.4 cm), no torque figure (the autopilot's own), ~50 Hz samples."""
+    prints the sim's JSON figures, scored on the autopilot's estimate: RMSE below 2.5 cm (the
+    benchmark: ~1.5 cm), no torque figure (the autopilot's own), ~50 Hz samples."""
     proc = subprocess.run(
         [sys.executable, '-m', 'quad_fntsmc.launcher', '--backend', 'mavlink', '--mavlink-url',
          ardupilot_sitl.url, '--scenario', 'circle_fast', '--namespace', '/apm_launch',
@@ -78,7 +78,7 @@ def test_launcher_flies_the_mission_and_scores_it(ardupilot_sitl, ros_env, warm_
     for step in ('waiting for the autopilot', 'take-off to 5 m: accepted', 'tracking in GUIDED',
                  'plant/land: mode LAND', 'mission: landed'):
         assert step in log, (step, log[-4000:])
-    assert out['diverged'] is False and out['rmse_position_m'] < 0.03, out
+    assert out['diverged'] is False and out['rmse_position_m'] < 0.025, out
     assert out['torque_tv_nm_per_s'] is None and out['saturated_fraction'] is None
     assert out['sim_time_s'] == pytest.approx(11.5, abs=0.3)        # the scenario's duration
     assert out['samples'] > 40 * out['sim_time_s'], out['samples']
@@ -115,7 +115,7 @@ def flight(ardupilot_sitl, ros_env, warm_core, rclpy_context, tmp_path_factory):
 def test_takeoff_and_circle(flight):
     """Take off with ArduPilot's own controller, then fly the circle (R 1.5 m, 2 m/s) with the
     FNTSMC + RBFNN position loop over SET_ATTITUDE_TARGET: RMSE on the autopilot's estimate
-    below 3 cm (the benchmark: ~1.5 cm)."""
+    below 2.5 cm (the benchmark: ~1.5 cm)."""
     probe, nodes = flight['probe'], flight['nodes']
     assert probe.wait_for(lambda: (status(probe) or {}).get('ready') == 'true', 60.0), \
         (status(probe), nodes['plant_node'].output()[-2000:])
@@ -150,7 +150,7 @@ def test_takeoff_and_circle(flight):
     err = np.linalg.norm(p[window] - ref_at, axis=1)
     rmse = float(np.sqrt(np.mean(err ** 2)))
     assert window.sum() > 40 * lap, window.sum()            # ~50 Hz odometry over 1.5 laps
-    assert rmse < 0.03, rmse
+    assert rmse < 0.025, rmse
     # the circle starts where the vehicle hovered after its take-off (anchor: odom)
     assert np.linalg.norm(p_ref[0] - p[np.searchsorted(t, t_ref[0])]) < 0.1
 
