@@ -31,6 +31,7 @@ from quad_fntsmc.errors import ConfigError
 
 HISTORY = 256
 """Commands kept (at 50-500 Hz, 0.5-5 s: past any horizon in use)."""
+_ZERO = np.zeros(3)
 
 
 class StatePredictor:
@@ -98,7 +99,3 @@ class StatePredictor:
             tau = seg_end
             k += 1
         return p, v
-
-
-_ZERO = np.zeros(3)
-
