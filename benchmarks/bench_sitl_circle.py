@@ -46,13 +46,15 @@ from quad_fntsmc.core.mathutil import quat_to_euler  # noqa: E402
 from quad_fntsmc.core.scenarios import get_scenario  # noqa: E402
 from quad_fntsmc.core.trajectory import make_trajectory  # noqa: E402
 from quad_fntsmc.mavlink import frames  # noqa: E402
-from quad_fntsmc.mavlink.bridge import BootClock  # noqa: E402
+from quad_fntsmc.mavlink.bridge import (CMD_ARM_DISARM, CMD_DO_SET_MODE,  # noqa: E402
+                                        CMD_NAV_TAKEOFF, MSG, BootClock)
+from quad_fntsmc.mavlink.flavours import ARDUPILOT  # noqa: E402
 from quad_fntsmc.mavlink.link import Link, LinkConfig  # noqa: E402
 from quad_fntsmc.mavlink.sitl import ArduPilotSitl  # noqa: E402
 
 SCENARIO = 'circle_fast'
 PORT = 14750
-ATTITUDE_TARGET, LOCAL_POSITION_NED = 83, 32
+ATTITUDE_TARGET, LOCAL_POSITION_NED = 83, MSG['LOCAL_POSITION_NED']
 POSITION_TARGET_MASK = 0b0000_1100_0000_0000      # use position, velocity, acceleration; no yaw
 # ArduPilot's GUIDED shapes a position target with its kinematic limits, WPNAV_ACCEL (default
 # 250 cm/s^2) and PSC_JERK_XY (5 m/s^3). The circle needs 267 cm/s^2 of centripetal acceleration
@@ -145,10 +147,10 @@ def fly_ours(sitl, level, side):
 
 def fly_ardupilot(side, duration, metric_start):
     """ArduPilot's own GUIDED position controller on the same circle; returns its figures."""
-    from quad_fntsmc.mavlink.flavours import ARDUPILOT
     link = side.link
-    for cmd, params in ((176, ARDUPILOT.set_mode_params('GUIDED')), (400, (1, 0, 0, 0, 0, 0, 0)),
-                        (22, (0, 0, 0, 0, 0, 0, 5.0))):
+    for cmd, params in ((CMD_DO_SET_MODE, ARDUPILOT.set_mode_params('GUIDED')),
+                        (CMD_ARM_DISARM, (1, 0, 0, 0, 0, 0, 0)),
+                        (CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, 5.0))):
         result = link.command_long(cmd, params, timeout_s=2.0)
         if not result.accepted:
             msg = f'ArduPilot refused command {cmd}: {result.result_name} {result.text}'
@@ -171,7 +173,7 @@ def fly_ardupilot(side, duration, metric_start):
         link.send(link.mav.set_position_target_local_ned_encode(
             0, link.target[0], link.target[1], 1, POSITION_TARGET_MASK, *pos, *vel, *acc, 0, 0))
         time.sleep(0.02)
-    link.command_long(176, ARDUPILOT.set_mode_params('LAND'))
+    link.command_long(CMD_DO_SET_MODE, ARDUPILOT.set_mode_params('LAND'))
     samples = np.array(side.position[n0:])
     t = samples[:, 0]
     window = (t >= t0 + metric_start) & (t <= t0 + duration)

@@ -68,12 +68,16 @@ TRUTH = ('ground_truth', 'odom')
 autopilot that has no ground truth, its own estimate (``odom``)."""
 
 
-def streams(record, truth='ground_truth'):
-    """The streams to subscribe: the figures' ones (with the ``truth`` stream), plus the
-    record-only ones when ``record``."""
+def _check_truth(truth):
     if truth not in TRUTH:
         msg = f'truth: {truth!r} is not one of {list(TRUTH)}'
         raise ConfigError(msg)
+
+
+def streams(record, truth='ground_truth'):
+    """The streams to subscribe: the figures' ones (with the ``truth`` stream), plus the
+    record-only ones when ``record``."""
+    _check_truth(truth)
     return tuple(s for s in STREAMS if s.metrics or record or s.key == truth)
 
 
@@ -303,9 +307,7 @@ def build_log(capture, t0_s=0.0, duration_s=None, level='wrench', truth='ground_
     known only at ``wrench`` (NaN otherwise). ``t`` [s] is relative to ``t0_s``; samples before
     the first reference/command or at/after ``duration_s`` [s] are dropped.
     """
-    if truth not in TRUTH:
-        msg = f'truth: {truth!r} is not one of {list(TRUTH)}'
-        raise ConfigError(msg)
+    _check_truth(truth)
     t_gt, gt = _decode(capture, truth, {
         'position': lambda m: _v3(m.pose.pose.position),
         'quaternion': lambda m: _quat(m.pose.pose.orientation)})

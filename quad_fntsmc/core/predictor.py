@@ -85,7 +85,7 @@ class StatePredictor:
         if end <= t_meas:
             return p, v
         # acting at tau: the command issued last at or before tau - lag_s
-        issue = list(self._t)
+        issue = self._t
         k = bisect.bisect_right(issue, t_meas - self.lag_s) - 1
         tau = t_meas
         while tau < end:

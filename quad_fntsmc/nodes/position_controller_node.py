@@ -140,12 +140,12 @@ class PositionControllerNode(ControllerNode):
     def _predicted(self, stamp_ns, state, ref):
         """Prediction on: (state, reference) carried from the state's odometry stamp to the
         moment the setpoint takes effect, and the setpoint's issue time [s] (node time;
-        lockstep: the step's stamp ``stamp_ns``). Off: as given."""
+        lockstep: the step's stamp ``stamp_ns``). Off: as given, and no issue time (None)."""
         pred = self.predictor
         pred.lag_s, pred.max_horizon_s = self.cfg.predict_lag_s, self.cfg.predict_max_s
-        now_s = (stamp_ns if self.lockstep else self.get_clock().now().nanoseconds) * 1e-9
         if pred.lag_s <= 0.0:
-            return state, ref, now_s
+            return state, ref, None
+        now_s = (stamp_ns if self.lockstep else self.get_clock().now().nanoseconds) * 1e-9
         t_meas = (stamp_ns if self.lockstep else self.state_ns) * 1e-9
         t_to = pred.horizon(t_meas, now_s + pred.lag_s)
         p, v = pred.predict(t_meas, state.position, state.velocity, t_to)
@@ -183,7 +183,7 @@ class PositionControllerNode(ControllerNode):
             ref = ref if mode == M.NOMINAL else self.hold_ref
             state, ref, issued = self._predicted(stamp_ns, state, ref)
             sp, info = self.ctrl.update(t, state, ref, adapt=bool(self.cfg.adapt))
-            if self.predictor.lag_s > 0.0 and C.finite(info.u_p, info.fhat):
+            if issued is not None and C.finite(info.u_p, info.fhat):
                 self.predictor.record(issued, info.u_p + info.fhat)
             self.rate.tick(t)
         else:
