@@ -31,6 +31,9 @@ position:
     tilt_max: 0.6108652381980153 # [rad] 35 deg [5.2]
     thrust_min: 0.15             # [-] of nominal max thrust (~0.3 g specific thrust at T/W 2) [5.2]
     thrust_max: 0.9              # [-] of nominal max thrust (headroom for torque) [PROPOSED]
+  schedule:                      # gains scheduled from the vehicle (core/schedule.py, docs/scheduling.md)
+    enabled: 1                   # [-] 1: scale the bandwidth gains by r_p, 0: use them as written
+    inner_lag_s: 0.0             # [s] inner-loop lag; 0 = our attitude loop on this vehicle (r_p = r_a), else declared (an autopilot's): r_p = min(1, 0.045 / inner_lag_s)
 attitude:
   fntsmc:
     alpha: [0.7142857142857143, 0.7142857142857143, 0.7142857142857143]  # [-] 5/7 [5.2]
@@ -60,3 +63,6 @@ attitude:
   rate_output:                   # rates output (attitude_rates_step, for an autopilot's rate loop); kappa1 = (2 - alpha) sigma^(alpha-1) = 3.93156 rad^(alpha-1) at alpha 5/7, sigma 0.02
     beta: [2.5435221812956046, 2.5435221812956046, 0.7121862107627692]  # [rad^(1-alpha)/s] beta kappa1 = [10, 10, 2.8] 1/s inside the sigma patch = PX4 MC_ROLL_P, MC_PITCH_P (as config/gains_pid.yaml: 10) and MC_YAW_P 2.8 [PX4]; change with alpha or sigma [PROPOSED]
     rate_max: [8.0, 8.0, 3.490658503988659]  # [rad/s] body-rate command limit: config/gains_pid.yaml rate_max_rp 8 (tuned), MC_YAWRATE_MAX 200 deg/s [PX4]
+  schedule:                      # gains scheduled from the vehicle and the rate (core/schedule.py, docs/scheduling.md)
+    enabled: 1                   # [-] 1: scale the bandwidth gains by r_a, 0: use them as written
+    phase_margin_deg: 25.0       # [deg] of the linearised roll/pitch loop over the mean rotor time constant + 1.5 periods; the reference keeps r_a = 1 (26-36 deg at 250-1000 Hz)

@@ -35,6 +35,9 @@ position:
     tilt_max_deg: 45.0   # [deg] MPC_TILTMAX_AIR [PX4]
     thrust_min: 0.12     # [-] MPC_THR_MIN [PX4]
     thrust_max: 0.9      # [-] PX4 MPC_THR_MAX is 1.0; 0.9 keeps torque headroom in our mixer
+  schedule:                      # gains scheduled from the vehicle (core/schedule.py, docs/scheduling.md)
+    enabled: 1                   # [-] 1: scale the bandwidth gains by r_p, 0: use them as written
+    inner_lag_s: 0.0             # [s] inner-loop lag; 0 = our attitude loop on this vehicle (r_p = r_a), else declared (an autopilot's): r_p = min(1, 0.045 / inner_lag_s)
 attitude:
   attitude:
     kp_roll: 10.0        # [1/s] PX4 MC_ROLL_P 6.5 -> 10 [tuned]: keeps the attitude loop >= 3x
@@ -62,3 +65,6 @@ attitude:
     d_cutoff_hz: 30.0    # [Hz] IMU_DGYRO_CUTOFF [PX4]
     gyro_comp: 0         # [-] PX4 has no w x Jw term
     torque_limit: 1.0    # [-] of VehicleParams.torque_max(); the mixer does the rest
+  schedule:                      # gains scheduled from the vehicle and the rate (core/schedule.py, docs/scheduling.md)
+    enabled: 1                   # [-] 1: scale the bandwidth gains by r_a, 0: use them as written
+    phase_margin_deg: 25.0       # [deg] of the linearised roll/pitch loop over the mean rotor time constant + 1.5 periods; the reference keeps r_a = 1 (26-36 deg at 250-1000 Hz)

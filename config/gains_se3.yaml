@@ -15,6 +15,9 @@ position:
     tilt_max_deg: 45.0   # [deg] feasibility clamp, same as the PID baseline [ours]
     thrust_min: 0.12     # [-] of max thrust [ours]
     thrust_max: 0.9      # [-] of max thrust, torque headroom [ours]
+  schedule:                      # gains scheduled from the vehicle (core/schedule.py, docs/scheduling.md)
+    enabled: 1                   # [-] 1: scale the bandwidth gains by r_p, 0: use them as written
+    inner_lag_s: 0.0             # [s] inner-loop lag; 0 = our attitude loop on this vehicle (r_p = r_a), else declared (an autopilot's): r_p = min(1, 0.045 / inner_lag_s)
 attitude:
   attitude:
     k_r: [400.0, 400.0, 240.0]     # [1/s^2] paper 8.81 / J = (107.4, 104.3, 64.0) -> [tuned]: the paper's
@@ -24,3 +27,6 @@ attitude:
                                    # paper's 0.6 ratio
     k_w: [40.0, 40.0, 30.98]       # [1/s] paper 2.54 / J = (31.0, 30.1, 18.4) -> 2 sqrt(k_r) [tuned]
     torque_limit: 1.0    # [-] of VehicleParams.torque_max() [ours]
+  schedule:                      # gains scheduled from the vehicle and the rate (core/schedule.py, docs/scheduling.md)
+    enabled: 1                   # [-] 1: scale the bandwidth gains by r_a, 0: use them as written
+    phase_margin_deg: 25.0       # [deg] of the linearised roll/pitch loop over the mean rotor time constant + 1.5 periods; the reference keeps r_a = 1 (26-36 deg at 250-1000 Hz)

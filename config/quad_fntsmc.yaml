@@ -57,6 +57,8 @@
     limits.tilt_max: 0.6108652381980153  # maximum tilt of the thrust vector from vertical [rad] (0, 1.4]
     limits.thrust_min: 0.15  # minimum collective thrust, fraction of the nominal maximum thrust [-] [0, 1)
     limits.thrust_max: 0.9  # maximum collective thrust, fraction of the nominal maximum thrust [-] (0, 1]
+    schedule.enabled: 1  # scale the bandwidth gains with the inner loop (1) or use them as written (0); docs/scheduling.md [0, 1]
+    schedule.inner_lag_s: 0.0  # inner-loop lag [s]; 0 = our attitude loop on this vehicle, else declared (an autopilot's) [0, 5]
 
 /**/attitude_controller:
   ros__parameters:
@@ -90,6 +92,8 @@
     limits.torque: [1.0, 1.0, 1.0]  # torque limit per axis [roll, pitch, yaw], fraction of the nominal vehicle torque
     rate_output.beta: [2.5435221812956046, 2.5435221812956046, 0.7121862107627692]  # rates output beta_r
     rate_output.rate_max: [8.0, 8.0, 3.490658503988659]  # body-rate command limit [rad/s] (0, 50]
+    schedule.enabled: 1  # scale the bandwidth gains from the vehicle and the rate (1) or use them as written (0); docs/scheduling.md [0, 1]
+    schedule.phase_margin_deg: 25.0  # phase margin of the linearised roll/pitch loop over the mean rotor time constant + 1.5 periods [deg] (0, 89]
 
 /**/plant:
   ros__parameters:

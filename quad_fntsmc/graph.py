@@ -30,7 +30,7 @@ from typing import Mapping, NamedTuple, Optional
 LEVELS = ('wrench', 'attitude', 'rates')
 
 
-AUTOPILOT_POSITION_PARAMS = {'predict_lag_s': 0.02}
+AUTOPILOT_POSITION_PARAMS = {'predict_lag_s': 0.02, 'schedule.inner_lag_s': 0.02}
 """Position-controller parameters over an autopilot, for any controller. There the loop sits on
 the autopilot's attitude loop and on the latency of the link and the graph (odometry stamp to
 setpoint at the bridge: 14-20 ms median, 60-120 ms peaks on this 2-core machine).
@@ -38,7 +38,10 @@ setpoint at the bridge: 14-20 ms median, 60-120 ms peaks on this 2-core machine)
 setpoint takes effect, the odometry's measured age plus this dead time of the autopilot's
 attitude loop under the body-rate feed-forward (10 ms measured on ArduPilot SITL, plus the
 link). Without it the adaptive loop went into growing oscillations on a loaded machine
-(docs/mavlink.md, "Latency and prediction")."""
+(docs/mavlink.md, "Latency and prediction"). ``schedule.inner_lag_s``: the inner loop is the
+autopilot's, not ours, so the position gains are scheduled from its declared lag
+(core/schedule.py), not from the nominal vehicle's rotors; the same 20 ms (10 ms measured, no
+first-order lag) is under the reference's 45 ms, so the gains run as configured."""
 
 
 class NodeSpec(NamedTuple):

@@ -20,7 +20,7 @@ import math
 import numba
 import numpy as np
 
-from quad_fntsmc.core import fntsmc, layout as L, pid, se3
+from quad_fntsmc.core import fntsmc, layout as L, pid, schedule, se3
 from quad_fntsmc.core.config import find_config_file, load_yaml
 from quad_fntsmc.core.gains import validate_gains
 from quad_fntsmc.core.mathutil import JIT
@@ -159,7 +159,7 @@ class _Half:
         self._module = _MODULES[name]
         self.groups = groups(name, self.half)
         self._defaults = load_default_gains(name)[self.half]
-        self.gains = None
+        self.gains = self.effective_gains = self.schedule = None
         self.params = None
         self.mem = None
         self.set_gains(gains or {})
@@ -177,11 +177,19 @@ class _Half:
         return validate_gains(self.groups, merged)
 
     def set_gains(self, gains):
-        """Validate then apply ``gains`` atomically (a bad set raises and changes nothing)."""
+        """Validate then apply ``gains`` atomically (a bad set raises and changes nothing).
+
+        ``gains`` holds the configured values; the packed ones are scheduled from the vehicle
+        and the rate (core/schedule.py): ``effective_gains`` and ``schedule`` (ratio r, and for
+        the attitude half its phase margin and crossover) say what runs.
+        """
         valid = self.validate(gains)
-        params = self._pack(valid)
+        effective, info = schedule.apply(self.name, self.half, valid, self.vehicle,
+                                         1.0 / self.dt_nominal)
+        params = self._pack(effective)
         mem_size = self._mem_size()
-        self.gains, self.params = valid, params
+        self.gains, self.effective_gains, self.schedule, self.params = valid, effective, info, \
+            params
         if self.mem is None:
             self.mem = np.zeros(mem_size)
 

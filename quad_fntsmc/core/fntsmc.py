@@ -56,8 +56,7 @@ import math
 import numba
 import numpy as np
 
-from quad_fntsmc.core import layout as L
-from quad_fntsmc.core import rbf
+from quad_fntsmc.core import layout as L, rbf, schedule
 from quad_fntsmc.core.gains import GainGroup, GainSpec
 from quad_fntsmc.core.manifold import kappa, theta_k, theta_prime_k
 from quad_fntsmc.core.mathutil import JIT, all_finite, sig, wrap_pi
@@ -641,6 +640,7 @@ POSITION_GROUPS = {
         GainSpec('thrust_max', 0.0, 1.0, 'maximum collective thrust, fraction of the nominal '
                  'maximum thrust [-]', low_open=True),
     ), check_thrust_fractions),
+    'schedule': schedule.POSITION_GROUP,
 }
 """Position-half gain groups (3-vectors per axis [x, y, z])."""
 
@@ -664,6 +664,7 @@ ATTITUDE_GROUPS = {
         GainSpec('rate_max', 0.0, 50.0, 'body-rate command limit of the rates output per axis '
                  '[rad/s]', size=3, low_open=True),
     )),
+    'schedule': schedule.ATTITUDE_GROUP,
 }
 """Attitude-half gain groups (3-vectors per axis [roll, pitch, yaw])."""
 
@@ -677,7 +678,9 @@ CASCADE_RATIO = 5.0
 """Attitude/position bandwidth ratio required by :func:`check_cascade` (algorithm.md P9)."""
 
 
-def _bandwidths(grp):
+def bandwidths(grp):
+    """(k1, beta kappa1) per axis [1/s] of a validated ``fntsmc`` group: the reaching rate and the
+    linear sliding rate inside the sigma patch."""
     al = np.asarray(grp['alpha'], float)
     sg = np.asarray(grp['sigma'], float)
     k1 = (2.0 - al) * sg ** (al - 1.0)
@@ -692,8 +695,8 @@ def check_cascade(pos_gains, att_gains, ratio=CASCADE_RATIO):
     the sigma band [1/s]) against the largest position beta kappa1. Takes the validated nested
     mappings ``{group: {gain: value}}`` of each half.
     """
-    pk1, pbk = _bandwidths(pos_gains['fntsmc'])
-    ak1, abk = _bandwidths(att_gains['fntsmc'])
+    pk1, pbk = bandwidths(pos_gains['fntsmc'])
+    ak1, abk = bandwidths(att_gains['fntsmc'])
     if ak1[:2].min() < ratio * pk1.max():
         msg = (f'attitude.fntsmc.k1 (roll/pitch min {ak1[:2].min():g} 1/s) must be >= '
                f'{ratio:g} x position.fntsmc.k1 (max {pk1.max():g} 1/s) (cascade, P9)')

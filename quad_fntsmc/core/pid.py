@@ -38,7 +38,7 @@ import math
 import numba
 import numpy as np
 
-from quad_fntsmc.core import layout as L
+from quad_fntsmc.core import layout as L, schedule
 from quad_fntsmc.core.gains import GainGroup, GainSpec
 from quad_fntsmc.core.mathutil import (GRAVITY, JIT, all_finite, clamp, quat_mul, quat_to_euler,
                                       quat_to_rot, rot_to_quat)
@@ -78,6 +78,7 @@ POSITION_GROUPS = {
         GainSpec('thrust_max', 0.0, 1.0, 'maximum collective thrust, fraction of the maximum',
                  low_open=True),
     ), check=check_thrust_fractions),
+    'schedule': schedule.POSITION_GROUP,
 }
 
 ATTITUDE_GROUPS = {
@@ -106,6 +107,7 @@ ATTITUDE_GROUPS = {
         GainSpec('torque_limit', 0.0, 1.0, "torque clip, fraction of the vehicle's per-axis maximum",
                  low_open=True),
     )),
+    'schedule': schedule.ATTITUDE_GROUP,
 }
 
 # ------------------------------------------------------------------ packed layouts

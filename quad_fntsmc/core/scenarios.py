@@ -1,5 +1,15 @@
 """The named scenarios: vehicle truth, the controller's model of it, disturbances, noise, reference.
 
+Vehicle classes (:data:`VEHICLE_CLASSES`): ``micro`` (30 g, Crazyflie class, 72 ms rotors),
+``small`` (0.5 kg, config/vehicle_0p5kg.yaml), the 1.5 kg reference, ``heavy`` (5 kg, 80 ms
+rotors). Each class but the reference has ``<class>_circle``, ``<class>_figure8`` (nominal),
+``<class>_figure8_wind`` (3 m/s wind with gusts) and ``<class>_figure8_mismatch`` (the vehicle
+30 % heavier in mass and inertia than the controller believes); the reference has ``circle``,
+``figure8``, ``figure8_wind`` (wind and mismatch together) and ``figure8_mismatch``. The
+reference shapes are flown with their frequencies times sqrt(r_p), so the accelerations scale
+with the class's position bandwidth ratio r_p (core/schedule.py): a vehicle whose loops are
+slower is asked for proportionally gentler manoeuvres, not for smaller ones.
+
 ``helix_disturbed`` is the check of algorithm.md 6.2 in ENU: the 1.5 kg reference vehicle with
 drag, a controller whose mass and inertia are 10 % low, the listed force and torque disturbances
 from t = 10 s, helix P_d = [cos 0.5t, sin 0.5t, 1 + 0.1t] m from rest at the origin.
@@ -8,6 +18,7 @@ from t = 10 s, helix P_d = [cos 0.5t, sin 0.5t, 1 + 0.1t] m from rest at the ori
 import math
 from dataclasses import dataclass, field, replace
 
+from quad_fntsmc.core.config import find_config_file, load_yaml
 from quad_fntsmc.core.disturbance import Disturbance
 from quad_fntsmc.core.trajectory import make_trajectory
 from quad_fntsmc.core.types import State
@@ -82,6 +93,67 @@ class Scenario:
         return replace(self, **changes)
 
 
+def _micro():
+    """The 30 g Crazyflie-class micro (issue 12; RotorPy's crazyflie_params, Izz within the
+    triangle inequality): T/W 1.95, 72 ms rotors; drag and rotor inertia scaled (vehicle.py)."""
+    return VehicleParams(mass=0.03, inertia=(1.43e-5, 1.43e-5, 2.86e-5), arm_length=0.043,
+                         k_f=2.3e-8, c_m=0.034, omega_max=2500.0, tau_up=0.072, tau_down=0.072)
+
+
+def _heavy():
+    """A 5 kg heavy-lift quadrotor (1.3 m frame, 28-inch-class rotors): T/W 2, 80 ms rotors;
+    drag and rotor inertia scaled (vehicle.py)."""
+    k_f = 2.0 * 5.0 * 9.80665 / (4.0 * 700.0 ** 2)
+    return VehicleParams(mass=5.0, inertia=(0.22, 0.22, 0.40), arm_length=0.45, k_f=k_f,
+                         c_m=0.04, omega_max=700.0, tau_up=0.08, tau_down=0.08)
+
+
+def _small():
+    """The 0.5 kg quadrotor of config/vehicle_0p5kg.yaml (T/W 3.5)."""
+    return VehicleParams.from_mapping(load_yaml(find_config_file('vehicle_0p5kg.yaml')))
+
+
+VEHICLE_CLASSES = {'micro': _micro, 'small': _small, 'heavy': _heavy}
+"""Name -> factory of the reference vehicle of each class (the 1.5 kg one is VehicleParams())."""
+
+_CIRCLE = {'center': (0.0, 0.0, 1.0), 'radius': 1.0, 'omega': 1.0}
+_FIGURE8 = {'center': (0.0, 0.0, 1.0), 'amp_x': 1.5, 'amp_y': 0.75, 'omega': 0.8}
+_WIND = dict(wind_mean=(3.0, 1.0, 0.0), gust_intensity=1.0, gust_length=50.0, seed=7)
+
+
+def agile(params, vehicle):
+    """``params`` (circle or figure8) with omega times sqrt(r_p) of ``vehicle``."""
+    from quad_fntsmc.core.controllers import validate_controller_gains
+    from quad_fntsmc.core.schedule import position_ratio
+    pos = validate_controller_gains('fntsmc_rbfnn')['position']
+    r = position_ratio('fntsmc_rbfnn', pos, vehicle)
+    return {**params, 'omega': params['omega'] * math.sqrt(r)}
+
+
+def _class_scenarios(name, vehicle):
+    """The four scenarios of one vehicle class (module doc)."""
+    hover_point = State(position=(0.0, 0.0, 1.0))
+    circle = agile(_CIRCLE, vehicle)
+    fig8 = agile(_FIGURE8, vehicle)
+    what = (f'{vehicle.mass:g} kg {name} (T/W {vehicle.thrust_to_weight:.2g}, '
+            f'{1e3 * vehicle.tau_up:.0f} ms rotors)')
+    base = dict(trajectory_kind='figure8', trajectory_params=fig8, duration=25.0,
+                vehicle=vehicle, controller_vehicle=vehicle, initial_state=hover_point)
+    return [
+        Scenario(f'{name}_circle', f'{what}: circle of radius 1 m at {circle["omega"]:.2f} rad/s, '
+                 '1 m up, from rest at its start', 'circle', circle, duration=20.0,
+                 vehicle=vehicle, controller_vehicle=vehicle,
+                 initial_state=State(position=(1.0, 0.0, 1.0))),
+        Scenario(f'{name}_figure8', f'{what}: figure eight 1.5 x 0.75 m at '
+                 f'{fig8["omega"]:.2f} rad/s, 1 m up', **base),
+        Scenario(f'{name}_figure8_wind', f'{name}_figure8 in a 3 m/s wind with gusts',
+                 **base, disturbance=Disturbance(**_WIND), seed=2),
+        Scenario(f'{name}_figure8_mismatch', f'{name}_figure8 with the vehicle 30 % heavier '
+                 '(mass and inertia) than the controller believes',
+                 **{**base, 'vehicle': vehicle.scaled(1.3, 1.3)}),
+    ]
+
+
 def _noise(**kw):
     from quad_fntsmc.core.sim import SensorNoise
     return SensorNoise(**kw)
@@ -99,13 +171,11 @@ def _build():
                  'step', {'p_from': (0.0, 0.0, 1.0), 'p_to': (1.0, 1.0, 2.0), 't_step': 2.0},
                  duration=15.0, initial_state=hover_point),
         Scenario('circle', 'circle of radius 1 m at 1 rad/s, 1 m up, from rest at its start',
-                 'circle', {'center': (0.0, 0.0, 1.0), 'radius': 1.0, 'omega': 1.0},
-                 duration=20.0, initial_state=State(position=(1.0, 0.0, 1.0))),
+                 'circle', dict(_CIRCLE), duration=20.0, initial_state=State(position=(1.0, 0.0, 1.0))),
         Scenario('helix', 'algorithm.md 6.2 helix, exact model, no disturbance',
                  'helix', dict(_HELIX), duration=30.0),
         Scenario('figure8', 'Lissajous figure eight, 1.5 x 0.75 m at 0.8 rad/s, 1 m up',
-                 'figure8', {'center': (0.0, 0.0, 1.0), 'amp_x': 1.5, 'amp_y': 0.75, 'omega': 0.8},
-                 duration=25.0, initial_state=hover_point),
+                 'figure8', dict(_FIGURE8), duration=25.0, initial_state=hover_point),
         Scenario('waypoints', 'minimum-snap through a 2 m square at 1.5 m, 1 m/s mean speed',
                  'waypoints', {'waypoints': [(0.0, 0.0, 1.0), (2.0, 0.0, 1.5), (2.0, 2.0, 1.5),
                                              (0.0, 2.0, 1.5), (0.0, 0.0, 1.0)],
@@ -124,10 +194,8 @@ def _build():
                  control_rate_hz=250.0, position_rate_hz=250.0, seed=1),
         Scenario('figure8_wind', 'figure eight in a 3 m/s wind with gusts; the vehicle is 30 % '
                  'heavier (mass and inertia) than the controller believes',
-                 'figure8', {'center': (0.0, 0.0, 1.0), 'amp_x': 1.5, 'amp_y': 0.75, 'omega': 0.8},
-                 duration=25.0, vehicle=heavy, controller_vehicle=iris,
-                 disturbance=Disturbance(wind_mean=(3.0, 1.0, 0.0), gust_intensity=1.0,
-                                         gust_length=50.0, seed=7),
+                 'figure8', dict(_FIGURE8), duration=25.0, vehicle=heavy, controller_vehicle=iris,
+                 disturbance=Disturbance(**_WIND),
                  initial_state=hover_point, seed=2),
         Scenario('circle_fast', 'circle of radius 1.5 m at 2 m/s, 5 m up, the speed ramped in '
                  'over 2 s, two laps; figures skip the first half lap (the circle of the MAVLink '
@@ -136,7 +204,13 @@ def _build():
                             'omega': _FAST_V / _FAST_R, 'ramp': _FAST_RAMP},
                  duration=11.5, metric_start=_FAST_RAMP / 2 + _FAST_LAP / 2,
                  initial_state=State(position=(_FAST_R, 0.0, 5.0))),
+        Scenario('figure8_mismatch', 'figure eight with the vehicle 30 % heavier (mass and '
+                 'inertia) than the controller believes, no wind', 'figure8', dict(_FIGURE8),
+                 duration=25.0, vehicle=heavy, controller_vehicle=iris,
+                 initial_state=hover_point),
     ]
+    for name, make in VEHICLE_CLASSES.items():
+        sc += _class_scenarios(name, make())
     return {s.name: s for s in sc}
 
 

@@ -176,5 +176,6 @@ class ControllerNode(Node):
                   f'{self.input_name}_age_s': self.input_wd.age(now),
                   'dropped_nonfinite': self.dropped, 'dropped_malformed': self.malformed,
                   'invalid_outputs': self.invalid,
-                  'updates': self.rate.total, 'clock_stalled': self.clock.stalled}
+                  'updates': self.rate.total, 'clock_stalled': self.clock.stalled,
+                  'schedule_ratio': self.ctrl.schedule['ratio']}
         self.diag_pub.publish(D.diagnostic_array(self, self._level(mode), mode.value, values))

@@ -203,14 +203,25 @@ class Settings:
                 setattr(self, self._attrs[p.name], p.value)
 
 
+def _same(a, b):
+    """Parameter value ``a`` equals the default ``b`` (a number or a list of numbers)."""
+    try:
+        return bool(np.array_equal(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=float)))
+    except (TypeError, ValueError):
+        return False
+
+
 def declare_vehicle(node, default, prefix='vehicle'):
     """Declare ``<prefix>.<field>`` (read-only) for every VehicleParams field; return the vehicle.
 
-    ``default`` (a VehicleParams) gives the defaults, e.g. a scenario's vehicle.
+    ``default`` (a VehicleParams) gives the defaults, e.g. a scenario's vehicle. Drag and rotor
+    inertia that the params file leaves at the default follow a changed mass or arm length
+    (``VehicleParams.with_given``), as they do in the core.
     """
-    from quad_fntsmc.core.vehicle import SCALAR_RANGES, VECTOR_RANGES, VehicleParams
+    from quad_fntsmc.core.vehicle import SCALAR_RANGES, VECTOR_RANGES
     values = {}
-    for name, value in default.to_mapping().items():
+    defaults = default.to_mapping()
+    for name, value in defaults.items():
         info = SCALAR_RANGES.get(name) or VECTOR_RANGES.get(name)
         text = f'{prefix} (VehicleParams.{name}): {info[-1] if info else name}'
         if isinstance(value, list):
@@ -223,8 +234,9 @@ def declare_vehicle(node, default, prefix='vehicle'):
         raw = node.get_parameter(f'{prefix}.{name}').value
         values[name] = as_python(raw) if isinstance(raw, (list, tuple)) or hasattr(
             raw, 'typecode') else float(raw)
+    given = {k: v for k, v in values.items() if not _same(v, defaults[k])}
     try:
-        return VehicleParams.from_mapping(values)
+        return default.with_given(given)
     except ConfigError as exc:
         msg = f'{prefix}.*: {exc}'
         raise ConfigError(msg) from None
