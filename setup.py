@@ -32,7 +32,7 @@ setup(
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces', 'rosbags>=0.10'],
         # the MAVLink backend; pyserial for serial-port URLs (/dev/ttyACM0,921600)
         'mavlink': ['pymavlink>=2.4', 'pyserial>=3.5'],
-        'test': ['pytest>=7', 'colcon-common-extensions'],
+        'test': ['pytest>=7', 'colcon-common-extensions', 'hypothesis>=6'],
         # benchmarks/bench_rotorpy.py: our controllers on RotorPy's simulator
         'benchmark': ['rotorpy>=2'],
     },

@@ -77,12 +77,8 @@ class Probe:
         if diagnostics:
             from diagnostic_msgs.msg import DiagnosticArray
             self.node.create_subscription(DiagnosticArray, 'diagnostics', self._on_diag, 10)
-        try:
-            from rclpy.experimental import EventsExecutor
-            self.executor = EventsExecutor(context=self.context)
-        except ImportError:
-            from rclpy.executors import SingleThreadedExecutor
-            self.executor = SingleThreadedExecutor(context=self.context)
+        from quad_fntsmc.nodes.common import make_executor
+        self.executor = make_executor(self.context)   # the nodes' (not rclpy's EventsExecutor)
         self.executor.add_node(self.node)
 
     def _on_diag(self, msg):

@@ -418,10 +418,10 @@ class Monitor:
         self.executor.add_node(self.node)
 
     def _make_executor(self):
-        # the nodes' executor: rclpy's experimental EventsExecutor was seen spinning at 100 %
-        # CPU and ignoring SIGTERM here, and the mission's service clients need a real one
-        from quad_fntsmc.nodes.executor import LeanExecutor
-        return LeanExecutor(context=self.context)
+        # the nodes' executor (rclpy's experimental EventsExecutor was seen spinning at 100 %
+        # CPU and ignoring SIGTERM here, and the mission's service clients need a real one)
+        from quad_fntsmc.nodes.common import make_executor
+        return make_executor(self.context)
 
     def matched(self, keys):
         """True when every stream in ``keys`` has at least one matched publisher."""
@@ -740,10 +740,13 @@ def _run(cfg, args, overrides_file):
                         f'(first at t = {first:.3f} s: the monitor discovered the plant late)')
         if first > cfg.metric_start_s:
             warnings.append('the figures miss part of their window (t >= metric_start)')
+    for key, n in sorted(capture.undecodable.items()):
+        warnings.append(f'{n} message(s) on {key} did not decode: skipped')
     for text in warnings:
         _log(f'warning: {text}')
     result['warnings'] = warnings
     result['messages'] = capture.counts()
+    result['undecodable'] = dict(capture.undecodable)
     result['nodes'] = [{'name': c.name, 'pid': c.pid, 'exit_code': exit_codes.get(c.name)}
                        for c in children]
     if isinstance(failure, Child):

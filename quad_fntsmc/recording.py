@@ -110,6 +110,8 @@ class Capture:
         self.first_wall_ns = None
         self.last_wall_ns = None
         self.bytes = 0
+        self.undecodable = {}
+        """Stream key -> messages skipped because they did not decode (``build_log``)."""
 
     def add(self, key, data, wall_ns):
         """Store one message (called from the subscription callback: keep it cheap)."""
@@ -192,17 +194,30 @@ def read_bag_counts(path):
 
 # ---------------------------------------------------------------------------------------------
 def _decode(capture, key, fields):
-    """Decode one stream into ``t`` [s] and the arrays ``fields`` (name -> fn(msg) -> values)."""
+    """Decode one stream into ``t`` [s] and the arrays ``fields`` (name -> fn(msg) -> values).
+
+    A message that does not decode (a truncated or corrupted payload: rosbags raises one of
+    several errors) or lacks a field (an empty trajectory) is skipped and counted in
+    ``capture.undecodable[key]``: one bad message never costs the run its figures.
+    """
     store = typestore()
     stream = capture.streams.get(key)
     msgs = capture.messages.get(key, []) if stream is not None else []
-    t = np.empty(len(msgs))
+    stamps = []
     out = {name: [] for name in fields}
-    for i, (stamp, _wall, data) in enumerate(msgs):
-        msg = store.deserialize_cdr(data, stream.msgtype)
-        t[i] = stamp * 1e-9
-        for name, fn in fields.items():
-            out[name].append(fn(msg))
+    for stamp, _wall, data in msgs:
+        try:
+            msg = store.deserialize_cdr(data, stream.msgtype)
+            values = {name: fn(msg) for name, fn in fields.items()}
+            for name, v in values.items():
+                np.asarray(v, dtype=float)          # a field that is not numbers: skipped too
+        except Exception:  # noqa: BLE001 - any decoding failure of network input is a skip
+            capture.undecodable[key] = capture.undecodable.get(key, 0) + 1
+            continue
+        stamps.append(stamp * 1e-9)
+        for name, v in values.items():
+            out[name].append(v)
+    t = np.asarray(stamps, dtype=float)
     order = np.argsort(t, kind='stable')
     arrays = {name: np.asarray(vals, dtype=float)[order] if vals else None
               for name, vals in out.items()}

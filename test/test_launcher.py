@@ -227,6 +227,34 @@ def test_figures_from_a_capture_match_the_definitions():
     assert short['t'].size == 500
 
 
+def test_undecodable_messages_are_counted_and_skipped_not_fatal():
+    """Issue 10: one undecodable payload on `reference` ended the launch with a rosbags
+    SerdeError. Truncated, bit-flipped and random payloads on every decoded stream are now
+    skipped and counted; the figures are those of the clean messages."""
+    from quad_fntsmc.core.vehicle import VehicleParams
+    clean = recording.figures(recording.build_log(_synthetic_capture(), duration_s=6.0),
+                              VehicleParams(), metric_start=5.0)
+    cap = _synthetic_capture()
+    rng = np.random.default_rng(4)
+    bad = {}
+    for key in ('reference', 'attitude_setpoint', 'wrench', 'ground_truth'):
+        msgs = cap.messages[key]
+        for k in (100, 1500, 2999):                   # replace 3 messages of the stream
+            stamp, wall, data = msgs[k]
+            variants = (data[:len(data) // 2],                              # truncated
+                        bytes(rng.integers(0, 256, len(data), dtype=np.uint8)),  # random
+                        data[:4] + b'\xff' * (len(data) - 4))                # huge lengths
+            msgs[k] = (stamp, wall, variants[k % 3])
+        bad[key] = 3
+    log = recording.build_log(cap, duration_s=6.0)
+    assert cap.undecodable == bad
+    fig = recording.figures(log, VehicleParams(), metric_start=5.0)
+    assert log['t'].size == 3000 - 3            # the truth stream lost its 3 bad samples
+    for k in ('rmse_position_m', 'max_position_error_m', 'rmse_attitude_rad'):
+        assert fig[k] == pytest.approx(clean[k], rel=1e-9), k
+    assert fig['diverged'] is False
+
+
 def _multidof_stream(cap, key, n, thrust, rate=(0.0, 0.0, 0.0), dt=0.002):
     """Replace stream ``key`` of ``cap`` by n lockstep MultiDOFJointTrajectory messages laid out
     as ``attitude_setpoint`` / ``rates_cmd``: thrust(k) [N] in translation.z, 0.01 rad tilt

@@ -153,25 +153,31 @@ def wall_timer(node, period_s, callback):
     return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
-def make_executor():
-    """The node executor: :class:`~quad_fntsmc.nodes.executor.LeanExecutor` by default.
+def make_executor(context=None, version=None):
+    """The node executor: :class:`~quad_fntsmc.nodes.executor.LeanExecutor` by default, on the
+    rclpy it was written for (``executor.supported``; ``version`` overrides the installed
+    rclpy's, for tests); on another, rclpy's SingleThreadedExecutor with a warning on stderr.
 
-    ``QUAD_FNTSMC_EXECUTOR=single`` selects rclpy's SingleThreadedExecutor, ``events`` rclpy's
-    experimental EventsExecutor (in Jazzy it stalled the lockstep graph and ignored SIGTERM here).
-    A service that must wait (on an autopilot) awaits :func:`in_thread` instead of blocking.
+    ``QUAD_FNTSMC_EXECUTOR=single`` selects rclpy's SingleThreadedExecutor. rclpy's
+    experimental EventsExecutor is not offered: in Jazzy it stalled the lockstep graph, spun at
+    100 % CPU and ignored SIGTERM here. A service that must wait (on an autopilot) awaits
+    :func:`in_thread` instead of blocking.
     """
-    choice = os.environ.get('QUAD_FNTSMC_EXECUTOR', '')
-    if choice == 'events':
-        try:
-            from rclpy.experimental import EventsExecutor
-            return EventsExecutor()
-        except ImportError:
-            pass
-    if choice == 'single':
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
-    from quad_fntsmc.nodes.executor import LeanExecutor
-    return LeanExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+
+    from quad_fntsmc.nodes.executor import LeanExecutor, supported
+    if os.environ.get('QUAD_FNTSMC_EXECUTOR', '') == 'single':
+        return SingleThreadedExecutor(context=context)
+    ok, reason = supported(version)
+    if ok:
+        ex = LeanExecutor(context=context)
+        if all(hasattr(ex, name) for name in ('_guard', '_sigint_gc')):
+            return ex
+        ex.shutdown()
+        reason = "rclpy's Executor lacks the _guard / _sigint_gc members it uses"
+    print(f'[quad_fntsmc] warning: {reason}: using rclpy\'s SingleThreadedExecutor',
+          file=sys.stderr, flush=True)
+    return SingleThreadedExecutor(context=context)
 
 
 SHUTDOWN_GRACE_S = 3.0

@@ -17,16 +17,47 @@ every callback runs to completion in turn) and rclpy's one-callback-per-``spin_o
 (here ``spin_once`` runs every callback that is ready).
 
 It uses rclpy's own wait-set binding (``rclpy.impl.implementation_singleton``), the same one
-rclpy's executors use; ``QUAD_FNTSMC_EXECUTOR=single`` falls back to rclpy's executor.
+rclpy's executors use, and private members of rclpy's ``Executor`` (``_guard``, ``_sigint_gc``).
+So it is used only on the rclpy it was written and tested for (:data:`WRITTEN_FOR`, Jazzy):
+:func:`supported` checks the installed version and those members, and
+``common.make_executor`` falls back to rclpy's SingleThreadedExecutor, with a warning, on any
+other. ``QUAD_FNTSMC_EXECUTOR=single`` selects rclpy's executor outright.
 """
 
 import contextlib
+import importlib.metadata
 import inspect
 
 from rclpy.executors import Executor, ShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.task import Task
 from rclpy.waitable import NumberOfEntities
+
+
+WRITTEN_FOR = ('7.1',)
+"""rclpy versions (major.minor, ROS 2 Jazzy) whose private executor API this module uses."""
+
+
+def rclpy_version():
+    """The installed rclpy's version string, or None when it has no package metadata."""
+    for dist in ('rclpy', 'ros-jazzy-rclpy'):
+        try:
+            return importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+    return None
+
+
+def supported(version=None):
+    """``(True, '')`` when the LeanExecutor can run on this rclpy (``version``: the installed
+    one by default), else ``(False, reason)``."""
+    version = rclpy_version() if version is None else version
+    if version is None or '.'.join(version.split('.')[:2]) not in WRITTEN_FOR:
+        return False, (f'rclpy {version or "(version unknown)"} is not the '
+                       f'{"/".join(WRITTEN_FOR)} the lean executor was written for')
+    if not hasattr(_rclpy, 'WaitSet'):
+        return False, f'rclpy {version} has no WaitSet binding'
+    return True, ''
 
 
 class _Entities:

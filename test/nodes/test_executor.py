@@ -14,10 +14,10 @@ from quad_fntsmc.nodes.executor import LeanExecutor
 
 
 class Spinner:
-    """A LeanExecutor spinning ``node`` in a background thread."""
+    """An executor (``make()``, default LeanExecutor) spinning ``node`` in a background thread."""
 
-    def __init__(self, node):
-        self.executor = LeanExecutor()
+    def __init__(self, node, make=LeanExecutor):
+        self.executor = make()
         self.executor.add_node(node)
         self.stop = False
         self.errors = []
@@ -48,8 +48,14 @@ def _wait(predicate, timeout=10.0):
     return predicate()
 
 
-@pytest.fixture
-def pair(rclpy_context):
+def _fallback():
+    """What ``make_executor`` gives on an rclpy the lean executor was not written for."""
+    from quad_fntsmc.nodes.common import make_executor
+    return make_executor(version='9.0.0')
+
+
+@pytest.fixture(params=['lean', 'fallback'])
+def pair(rclpy_context, request):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     tag = f'{int(time.monotonic() * 1e6) % 10 ** 8}'
@@ -61,7 +67,7 @@ def pair(rclpy_context):
     thread = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05)
                                               for _ in iter(lambda: stop[0], True)], daemon=True)
     thread.start()
-    spinner = Spinner(lean)
+    spinner = Spinner(lean, LeanExecutor if request.param == 'lean' else _fallback)
     yield lean, other, tag
     spinner.close()
     stop[0] = True
@@ -147,3 +153,26 @@ def test_qos_events_reach_their_callbacks(pair):
     other.create_publisher(Float64, f'be_{tag}',
                            QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
     assert _wait(lambda: incompatible and incompatible[-1] >= 1), incompatible
+
+
+@pytest.mark.parametrize('version,lean', [(None, True), ('7.1.9', True), ('7.2.0', False),
+                                          ('8.0.1', False), ('', False)])
+def test_make_executor_checks_the_rclpy_version(rclpy_context, capfd, version, lean):
+    """The lean executor on the rclpy it was written for (Jazzy's 7.1), rclpy's own with a
+    warning on any other (or an unknown) version."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    from quad_fntsmc.nodes.common import make_executor
+    from quad_fntsmc.nodes.executor import rclpy_version
+    if version is None:
+        assert rclpy_version().startswith('7.1.')         # the rclpy the suite runs on
+    ex = make_executor(version=version)
+    try:
+        err = capfd.readouterr().err
+        if lean:
+            assert type(ex) is LeanExecutor and 'warning' not in err
+        else:
+            assert type(ex) is SingleThreadedExecutor
+            assert 'lean executor was written for' in err and 'SingleThreadedExecutor' in err
+    finally:
+        ex.shutdown()
