@@ -80,7 +80,7 @@ def _montecarlo(args):
 def _report(args):
     from quad_fntsmc.evaluation import report
     path = report.generate(args.out, args.runs, args.seed, args.tuned_runs, args.tuned,
-                           args.vehicle, args.readme, progress=True)
+                           args.vehicle, args.readme, progress=True, range_runs=args.range_runs)
     print(path)
     return 0
 
@@ -137,6 +137,8 @@ def build_parser():
     p.add_argument('--tuned', metavar='FILE.yaml', help='default config/tuned_0p5kg.yaml')
     p.add_argument('--vehicle', metavar='FILE.yaml', help='default config/vehicle_0p5kg.yaml')
     p.add_argument('--readme', metavar='README.md', help='default: the repository README.md')
+    p.add_argument('--range-runs', type=int, default=300,
+                   help='vehicles of the vehicle-range Monte Carlo (25 g - 5 kg)')
     p = sub.add_parser('tune', help='search controller gains with the batched simulator')
     p.add_argument('--controller', default='fntsmc_rbfnn')
     p.add_argument('--scenarios', default='figure8_wind,helix_disturbed,step')

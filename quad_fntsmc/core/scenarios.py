@@ -1,12 +1,12 @@
 """The named scenarios: vehicle truth, the controller's model of it, disturbances, noise, reference.
 
 Vehicle classes (:data:`VEHICLE_CLASSES`): ``micro`` (30 g, Crazyflie class, 72 ms rotors),
-``small`` (0.5 kg, config/vehicle_0p5kg.yaml), the 1.5 kg reference, ``heavy`` (5 kg, 80 ms
-rotors). Each class but the reference has ``<class>_circle``, ``<class>_figure8`` (nominal),
-``<class>_figure8_wind`` (3 m/s wind with gusts) and ``<class>_figure8_mismatch`` (the vehicle
-30 % heavier in mass and inertia than the controller believes); the reference has ``circle``,
-``figure8``, ``figure8_wind`` (wind and mismatch together) and ``figure8_mismatch``. The
-reference shapes are flown with their frequencies times sqrt(r_p), so the accelerations scale
+``small`` (0.5 kg, config/vehicle_0p5kg.yaml), ``reference`` (1.5 kg), ``heavy`` (5 kg, 80 ms
+rotors). Each has ``<class>_circle``, ``<class>_figure8`` (nominal), ``<class>_figure8_wind``
+(3 m/s wind with gusts) and ``<class>_figure8_mismatch`` (the vehicle 30 % heavier in mass and
+inertia than the controller believes). The reference class's are ``circle`` and ``figure8``
+from hover at their start, and ``figure8_wind`` without the mismatch of the older scenario of
+that name (which has both). The reference shapes are flown with their frequencies times sqrt(r_p), so the accelerations scale
 with the class's position bandwidth ratio r_p (core/schedule.py): a vehicle whose loops are
 slower is asked for proportionally gentler manoeuvres, not for smaller ones.
 
@@ -113,8 +113,8 @@ def _small():
     return VehicleParams.from_mapping(load_yaml(find_config_file('vehicle_0p5kg.yaml')))
 
 
-VEHICLE_CLASSES = {'micro': _micro, 'small': _small, 'heavy': _heavy}
-"""Name -> factory of the reference vehicle of each class (the 1.5 kg one is VehicleParams())."""
+VEHICLE_CLASSES = {'micro': _micro, 'small': _small, 'reference': VehicleParams, 'heavy': _heavy}
+"""Name -> factory of the vehicle of each class."""
 
 _CIRCLE = {'center': (0.0, 0.0, 1.0), 'radius': 1.0, 'omega': 1.0}
 _FIGURE8 = {'center': (0.0, 0.0, 1.0), 'amp_x': 1.5, 'amp_y': 0.75, 'omega': 0.8}
@@ -135,8 +135,8 @@ def _class_scenarios(name, vehicle):
     hover_point = State(position=(0.0, 0.0, 1.0))
     circle = agile(_CIRCLE, vehicle)
     fig8 = agile(_FIGURE8, vehicle)
-    what = (f'{vehicle.mass:g} kg {name} (T/W {vehicle.thrust_to_weight:.2g}, '
-            f'{1e3 * vehicle.tau_up:.0f} ms rotors)')
+    what = (f'{vehicle.mass:g} kg {name} (T/W {vehicle.thrust_to_weight:.3g}, '
+            f'{1e3 * vehicle.tau_up:.3g}/{1e3 * vehicle.tau_down:.3g} ms rotors)')
     base = dict(trajectory_kind='figure8', trajectory_params=fig8, duration=25.0,
                 vehicle=vehicle, controller_vehicle=vehicle, initial_state=hover_point)
     return [
@@ -204,10 +204,6 @@ def _build():
                             'omega': _FAST_V / _FAST_R, 'ramp': _FAST_RAMP},
                  duration=11.5, metric_start=_FAST_RAMP / 2 + _FAST_LAP / 2,
                  initial_state=State(position=(_FAST_R, 0.0, 5.0))),
-        Scenario('figure8_mismatch', 'figure eight with the vehicle 30 % heavier (mass and '
-                 'inertia) than the controller believes, no wind', 'figure8', dict(_FIGURE8),
-                 duration=25.0, vehicle=heavy, controller_vehicle=iris,
-                 initial_state=hover_point),
     ]
     for name, make in VEHICLE_CLASSES.items():
         sc += _class_scenarios(name, make())

@@ -10,21 +10,22 @@ docs/scheduling.md):
   phase margin ``schedule.phase_margin_deg`` (25 deg) over the actuator lag (the mean rotor time
   constant) and the sample delay (1.5 control periods). The loop is the law's linear part on a
   double integrator (:func:`loop_gains`), ``L(s) = (Ka s^2 + Kd s + Kp) / (s^2 (tau s + 1))
-  e^(-d s)``. The reference's own loop has 26-36 deg at 250-1000 Hz, so it
-  keeps r_a = 1: its gains, and its figures, are unchanged.
+  e^(-d s)``. The reference's own loops have 26-36 deg (fntsmc), 29-38 (se3) and 46-54 (pid)
+  at 250-1000 Hz, so they keep r_a = 1: their gains, and their figures, are unchanged.
 - **Position:** its inner loop is the attitude loop, whose closed-loop lag scales as 1/r_a
   (everything in it is scaled by r_a), so the position loop keeps its phase at ``r_p = r_a``.
   The reference pair is 6.9x apart where algorithm.md P9 asks 5x; the position loop keeps
   that spare (:func:`cascade_spare`, 1.386) while the attitude loop slows: ``r_p = min(1,
-  1.39 r_a)``, and the scheduled pair still meets P9. Over an autopilot the inner loop is not
+  1.386 r_a)``, and the scheduled pair still meets P9. Over an autopilot the inner loop is not
   ours: ``schedule.inner_lag_s`` declares its lag, and ``r_p = min(1, REFERENCE_INNER_LAG_S /
   inner_lag_s)``.
 
 A gain with time exponent ``n`` (its unit holds 1/s^n at fixed error amplitude: k1 [1/s] n = 1,
 an acceleration-per-error gain n = 2) is multiplied by ``r^n``; that is the whole loop slowed by
 1/r in time, so every damping ratio and the finite-time shape are kept. The network follows: its
-learning rate Gamma acts as an integral gain on s, so it scales with r^2, and its adaptation
-normalisation s_norm with r. The reaching power k2 s^[rho] has n = 2 - rho.
+learning rate Gamma acts as an integral gain on s, so it scales with r^2. Its adaptation
+normalisation s_norm scales with 1/r instead: under a fixed physical disturbance d (a mass
+error), s settles at d / k1, which grows as 1/r. The reaching power k2 s^[rho] has n = 2 - rho.
 
 The position half's thrust floor ``limits.thrust_min`` is also kept at the specific thrust it
 gives at a thrust-to-weight of 2 (:data:`THRUST_FLOOR_TWR`).
@@ -129,8 +130,10 @@ def phase_margin(ka, kd, kp, lag_s, delay_s):
     ``lag^2 x^3 + (1 - ka^2) x^2 + (2 ka kp - kd^2) x - kp^2 = 0``; the highest positive root.
     """
     roots = np.roots([lag_s * lag_s, 1.0 - ka * ka, 2.0 * ka * kp - kd * kd, -kp * kp])
-    x = max(r.real for r in roots if abs(r.imag) <= 1e-9 * max(1.0, abs(r)) and r.real > 0)
-    w = math.sqrt(x)
+    xs = [r.real for r in roots if abs(r.imag) <= 1e-9 * max(1.0, abs(r)) and r.real > 0]
+    if not xs:              # |L| >= 1 at every frequency (ka >= 1 without lag): no margin
+        return -math.pi, math.inf
+    w = math.sqrt(max(xs))
     return math.atan2(kd * w, kp - ka * w * w) - math.atan(w * lag_s) - w * delay_s, w
 
 
@@ -175,7 +178,7 @@ def position_ratio(name, position_gains, vehicle):
     if lag > 0:
         return min(1.0, REFERENCE_INNER_LAG_S / lag)
     r_a, att = _own_attitude(name, vehicle)
-    return min(1.0, cascade_spare(FAMILY[name], position_gains, att) * r_a)
+    return float(min(1.0, cascade_spare(FAMILY[name], position_gains, att) * r_a))
 
 
 def cascade_spare(family, position_gains, attitude_gains):
@@ -189,7 +192,7 @@ def cascade_spare(family, position_gains, attitude_gains):
     pk1, pbk = bandwidths(position_gains['fntsmc'])
     ak1, abk = bandwidths(attitude_gains['fntsmc'])
     spare = min(ak1[:2].min() / pk1.max(), abk[:2].min() / pbk.max()) / CASCADE_RATIO
-    return max(1.0, spare)
+    return float(max(1.0, spare))
 
 
 @functools.lru_cache(maxsize=256)
@@ -215,8 +218,9 @@ def apply(name, half, gains, vehicle, rate_hz):
     """``(effective gains, info)`` of one half of controller ``name``: the validated configured
     ``gains`` scheduled for ``vehicle`` (nominal) at ``rate_hz`` [Hz].
 
-    ``info`` has ``ratio`` (r) and, for the attitude half, ``phase_margin_deg`` and
-    ``crossover_rad_s`` of the scheduled roll/pitch loop.
+    ``info`` has ``ratio`` (r); the attitude half's also ``phase_margin_deg`` and
+    ``crossover_rad_s`` of the scheduled roll/pitch loop, the position half's
+    ``thrust_min_factor`` (:data:`THRUST_FLOOR_TWR`).
     """
     family = FAMILY[name]
     if not gains['schedule']['enabled']:

@@ -31,10 +31,6 @@ from quad_fntsmc.errors import ConfigError
 ROTOR_XY = np.array([[1.0, -1.0], [-1.0, 1.0], [1.0, 1.0], [-1.0, -1.0]]) / math.sqrt(2.0)
 """Unit rotor directions in the body x-y plane (FLU), rows = rotors 1..4."""
 
-class VehicleWarning(UserWarning):
-    """A VehicleParams that is accepted but probably not what was meant (see the module doc)."""
-
-
 ROTOR_SPIN = np.array([1.0, 1.0, -1.0, -1.0])
 """+1: the rotor spins counter-clockwise seen from above (angular velocity along body +z)."""
 
@@ -56,6 +52,10 @@ VECTOR_RANGES = {
     'drag_force': (0.0, 1e3, False, 'linear drag, body-axis coefficients A_t = -K_t v_air [N s/m]'),
     'drag_torque': (0.0, 1e3, False, 'rotational drag A_r = -K_r w [N m s/rad]'),
 }
+
+
+class VehicleWarning(UserWarning):
+    """A VehicleParams that is accepted but probably not what was meant (see the module doc)."""
 
 
 REFERENCE = dict(mass=1.5, arm_length=0.25, tau_up=0.0125, tau_down=0.025,

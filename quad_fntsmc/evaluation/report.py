@@ -25,6 +25,7 @@ from quad_fntsmc.core.mathutil import sig
 from quad_fntsmc.core.scenarios import SCENARIO_NAMES, get_scenario
 from quad_fntsmc.evaluation import montecarlo as mc
 from quad_fntsmc.evaluation import tune as tn
+from quad_fntsmc.evaluation import vehicle_range as vr
 
 REPO = Path(__file__).resolve().parents[2]
 README_BEGIN = '<!-- results:begin -->'
@@ -33,8 +34,11 @@ MC_SCENARIO = 'figure8_wind'
 MC_SEED = 2024
 TUNED_EVAL_SEED = 777
 """Monte Carlo seed of the tuned-vs-default evaluation (tuning uses seeds 0, 1000, 2000...)."""
-SECTIONS = ('## Controller x scenario', '## Monte Carlo', '## Network estimate',
-            '## Finite-time convergence', '## Chattering', '## Tuned gains')
+SECTIONS = ('## Controller x scenario', '## Monte Carlo', '## Vehicle range',
+            '## Network estimate', '## Finite-time convergence', '## Chattering',
+            '## Tuned gains')
+RANGE_SEED = 12
+"""Seed of the vehicle-range Monte Carlo (``evaluation.vehicle_range``)."""
 
 
 def _pyplot():
@@ -297,14 +301,16 @@ def replace_readme(readme, text):
 
 def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
              tuned=None, vehicle=None, readme=None, duration=None, progress=True,
-             finite_dt=1e-4):
+             finite_dt=1e-4, range_runs=300):
     """Write ``<out>.md`` and the PNGs in ``out/``; returns the markdown path.
 
     ``runs``: Monte Carlo runs on figure8_wind per controller; ``tuned_runs``: held-out runs
     per scenario of the tuned-vs-default section (0 skips it); ``tuned``/``vehicle``: the tuned
     params file and vehicle file (default config/tuned_0p5kg.yaml, config/vehicle_0p5kg.yaml);
     ``readme``: README to update between the markers (default the repository's README.md);
-    ``duration``: shorten every nominal scenario run (tests).
+    ``duration``: shorten every nominal scenario run (tests); ``range_runs``: samples of the
+    vehicle-range Monte Carlo (``evaluation.vehicle_range``), each flown by fntsmc_rbfnn, pid
+    and se3.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -321,7 +327,7 @@ def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
              'by hand. Every number below comes from the offline simulator (1 kHz RK4 physics, '
              'controllers at the scenario rates, `quad_fntsmc.core.sim`).',
              f'Command: `quad-fntsmc report --out {out} --runs {runs} --seed {seed} '
-             f'--tuned-runs {tuned_runs}`.', '']
+             f'--tuned-runs {tuned_runs} --range-runs {range_runs}`.', '']
 
     note('controller x scenario')
     matrix = scenario_matrix(duration)
@@ -357,6 +363,24 @@ def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
               f'Integration wall time {wall:.1f} s for {steps:.3g} vehicle-steps '
               f'({steps / max(wall, 1e-9):.3g} vehicle-steps/s over all controllers; 2-core '
               f'machine shared with other jobs, so pessimistic).', '']
+
+    note(f'vehicle range x {range_runs}')
+    range_rows = vr.fly(vr.sample_range(range_runs, RANGE_SEED))
+    range_png = out / 'vehicle_range.png'
+    vr.plot(range_rows, range_png)
+    range_table = vr.format_table(vr.summarise(range_rows))
+    parts += ['## Vehicle range', '',
+              f'{range_runs} vehicles (`quad_fntsmc.evaluation.vehicle_range`, seed '
+              f'{RANGE_SEED}): mass log-uniform {vr.MASS_KG[0]:g}-{vr.MASS_KG[1]:g} kg, rotor '
+              f'time constant {1e3 * vr.TAU_S[0]:g}-{1e3 * vr.TAU_S[1]:g} ms, thrust-to-weight '
+              f'{vr.TWR[0]:g}-{vr.TWR[1]:g}, control at {", ".join(f"{r:g}" for r in vr.RATES_HZ)} '
+              f'Hz, every other one mismatched (true mass and inertia x U(1 +- '
+              f'{vr.MISMATCH:g})). Each flies figure8 at 0.8 rad/s x sqrt(r_p) with every '
+              "controller's default gains, scheduled from its nominal vehicle and rate "
+              '(docs/scheduling.md); no gains per class. Classes by nominal mass: micro < 0.1 kg, '
+              'small < 1 kg, medium < 3 kg, heavy up to 5 kg. RMSE statistics over the runs '
+              'that did not diverge.', '', range_table, '',
+              f'![vehicle range]({rel}/{range_png.name})', '']
 
     note('network estimate')
     net_png = out / 'network_estimate.png'
@@ -423,7 +447,9 @@ def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
     readme = Path(readme) if readme else REPO / 'README.md'
     head = ['Position RMSE [mm], nominal scenarios (from `quad-fntsmc report`, '
             'docs/results.md):', '', t_rmse, '',
-            f'Monte Carlo, {MC_SCENARIO}, {runs} paired runs per controller:', '', mc_table]
+            f'Monte Carlo, {MC_SCENARIO}, {runs} paired runs per controller:', '', mc_table,
+            '', f'Vehicle range, {range_runs} vehicles of 25 g to 5 kg (docs/results.md, '
+            '"Vehicle range"; default gains, scheduled):', '', range_table]
     replace_readme(readme, '\n'.join(head))
     note(f'wrote {md_path}')
     return md_path

@@ -21,9 +21,8 @@ def matrix():
             for c in CONTROLLER_NAMES for s in SCENARIO_NAMES}
 
 
-CLASS_SCENARIOS = tuple(s for s in SCENARIO_NAMES if s.split('_')[0] in VEHICLE_CLASSES) + \
-    ('figure8_mismatch',)
-"""The vehicle-class scenarios (30 g to 5 kg) and the reference's +30 % mass case."""
+CLASS_SCENARIOS = tuple(s for s in SCENARIO_NAMES if s.split('_')[0] in VEHICLE_CLASSES)
+"""The vehicle-class scenarios (30 g to 5 kg)."""
 REFERENCE_SCENARIOS = tuple(s for s in SCENARIO_NAMES if s not in CLASS_SCENARIOS)
 
 

@@ -31,13 +31,14 @@ def test_report_writes_sections_figures_and_readme(tmp_path):
     readme.write_text('intro\n<!-- results:begin -->\nold\n<!-- results:end -->\noutro\n')
     out = tmp_path / 'docs' / 'results'
     md = report.generate(out, runs=3, seed=1, tuned_runs=2, tuned=tuned, vehicle=veh,
-                         readme=readme, duration=4.0, progress=False, finite_dt=1e-3)
+                         readme=readme, duration=4.0, progress=False, finite_dt=1e-3,
+                         range_runs=4)
     assert md == tmp_path / 'docs' / 'results.md'
     text = md.read_text()
     for section in report.SECTIONS:
         assert section in text, section
-    for png in ('mc_figure8_wind.png', 'network_estimate.png', 'finite_time.png',
-                'chattering.png', 'tuned_vs_default.png'):
+    for png in ('mc_figure8_wind.png', 'vehicle_range.png', 'network_estimate.png',
+                'finite_time.png', 'chattering.png', 'tuned_vs_default.png'):
         assert (out / png).stat().st_size > 10000, png
         assert f'(results/{png})' in text
     for c in ('fntsmc_rbfnn', 'fntsmc', 'pid', 'se3'):
@@ -45,4 +46,5 @@ def test_report_writes_sections_figures_and_readme(tmp_path):
     new = readme.read_text()
     assert new.startswith('intro\n<!-- results:begin -->\n') and new.endswith(
         '<!-- results:end -->\noutro\n')
-    assert 'old' not in new and 'Monte Carlo' in new
+    assert 'old' not in new and 'Monte Carlo' in new and 'Vehicle range' in new
+    assert '| all | fntsmc_rbfnn | 4 | 0 |' in text      # 4 vehicles, none diverged
