@@ -65,47 +65,11 @@ MIX_ROTOR = 1
 MIX_YAW = 2
 """mix() bit: the yaw torque was reduced (or could not be produced at all, c_m = 0)."""
 MIX_THRUST = 4
-"""mix() bit: the collective thrust was shifted to keep the roll/pitch torque, or reduced to
-make room for the yaw torque (:data:`YAW_THRUST_GIVE`)."""
+"""mix() bit: the collective thrust was shifted to keep the roll/pitch torque."""
 MIX_ROLLPITCH = 8
 """mix() bit: the roll/pitch torque was scaled down (it alone exceeds the rotor range)."""
 MIX_INVALID = 16
 """mix() bit: a non-finite request; every rotor was commanded to omega_min."""
-YAW_THRUST_GIVE = 0.15
-"""Fraction of the collective thrust the mixer may give up to keep the yaw torque (PX4's
-mixer gives up to 15 %): at full throttle the yaw authority does not drop to zero."""
-YAW_MIN_AUTHORITY = 0.3
-"""The thrust given up buys the yaw torque up to this fraction of the request, no more: a
-minimum yaw authority, so a vehicle with little thrust margin does not trade its altitude for
-a large yaw request (the rest of the yaw waits, as before)."""
-YAW_FIT_TOL = 1e-9
-"""A yaw fraction within this of 1 counts as the whole yaw: the thrust given up makes it fit
-exactly, and rounding must not flag (and freeze the yaw adaptation) on one run and not on a
-bit-different one."""
-
-
-@numba.njit(**JIT)
-def yaw_thrust_give(f0, f1, f2, f3, y0, y1, y2, y3, fmin, fmax, dmax):
-    """Per-rotor thrust reduction d in [0, dmax] [N] that makes room for the yaw pattern ``y``
-    [N] on the rotor thrusts ``f`` [N] (thrust and roll/pitch already placed).
-
-    d = min(dmax, need, keep): ``need`` lowers the rotors the yaw pushes up until
-    :data:`YAW_MIN_AUTHORITY` of the yaw fits under ``fmax``; ``keep`` is as far as the rotors
-    it pushes down can go and still take that much yaw above ``fmin``. So thrust is given up at
-    full throttle, where the top limit binds, and not at hover with a yaw request too large for
-    either side (there yaw alone gives way, as before); d is continuous in the request.
-    """
-    need = 0.0
-    keep = 1e300
-    for i in range(4):
-        f = f0 if i == 0 else (f1 if i == 1 else (f2 if i == 2 else f3))
-        y = y0 if i == 0 else (y1 if i == 1 else (y2 if i == 2 else y3))
-        if y > 0.0:
-            need = max(need, f + YAW_MIN_AUTHORITY * y - fmax)
-        elif y < 0.0:
-            keep = min(keep, f + YAW_MIN_AUTHORITY * y - fmin)
-    return max(0.0, min(dmax, need, keep))
-
 
 # work-array layout of rk4_step / _deriv
 _WK_K = 0                    # 4 stage derivatives, 4 * _NX
@@ -179,10 +143,8 @@ def mix(veh, thrust, torque, omega_cmd):
     rotor thrust lies in ``[k_f omega_min^2, k_f omega_max^2]``. Otherwise, in priority order
     roll/pitch torque > collective thrust > yaw torque:
 
-    1. if the roll/pitch + thrust part fits, the collective thrust gives up to
-       :data:`YAW_THRUST_GIVE` of itself to make room for the yaw torque
-       (:func:`yaw_thrust_give`; reported as MIX_THRUST), then the yaw torque is scaled by the
-       largest factor in [0, 1] that keeps every rotor in range (roll/pitch exact);
+    1. if the roll/pitch + thrust part fits, the yaw torque is scaled by the largest factor in
+       [0, 1] that keeps every rotor in range (thrust and roll/pitch exact);
     2. else yaw is dropped and the collective thrust is shifted by the least amount that fits the
        roll/pitch pattern; if that pattern alone is wider than the rotor range, the roll/pitch
        torque is scaled to the range (its direction kept) and the thrust is the one value that
@@ -255,12 +217,6 @@ def mix(veh, thrust, torque, omega_cmd):
             if nb != base:
                 sat |= MIX_THRUST
             base = nb
-        else:
-            d = yaw_thrust_give(base + rp0, base + rp1, base + rp2, base + rp3, yw0, yw1, yw2,
-                                yw3, fmin, fmax, YAW_THRUST_GIVE * base)
-            if d > 0.0:
-                base -= d
-                sat |= MIX_THRUST
         # largest yaw fraction that fits around the (possibly shifted) thrust/roll/pitch part
         for i in range(4):
             if i == 0:
@@ -282,9 +238,7 @@ def mix(veh, thrust, torque, omega_cmd):
                 lam = lim
         if lam < 0.0:
             lam = 0.0
-        if lam >= 1.0 - YAW_FIT_TOL:
-            lam = 1.0
-        elif tz != 0.0:
+        if lam < 1.0 and tz != 0.0:
             sat |= MIX_YAW
     for i in range(4):
         if i == 0:

@@ -57,7 +57,6 @@ import numba
 import numpy as np
 
 from quad_fntsmc.core import layout as L, rbf, schedule
-from quad_fntsmc.core.dynamics import YAW_FIT_TOL, YAW_THRUST_GIVE, yaw_thrust_give
 from quad_fntsmc.core.gains import GainGroup, GainSpec
 from quad_fntsmc.core.manifold import kappa, theta_k, theta_prime_k
 from quad_fntsmc.core.mathutil import JIT, all_finite, sig, wrap_pi
@@ -487,20 +486,8 @@ def attitude_step(dt, meas, attsp, params, mem, out):
     b1 += params[PA_AINV + 5] * t0 + params[PA_AINV + 6] * t1
     b2 += params[PA_AINV + 9] * t0 + params[PA_AINV + 10] * t1
     b3 += params[PA_AINV + 13] * t0 + params[PA_AINV + 14] * t1
-    # yaw room at full throttle: give up to YAW_THRUST_GIVE of the thrust, as the mixer does
-    d = yaw_thrust_give(b0, b1, b2, b3, params[PA_AINV + 3] * t2, params[PA_AINV + 7] * t2,
-                        params[PA_AINV + 11] * t2, params[PA_AINV + 15] * t2,
-                        params[PA_FMIN], params[PA_FMAX],
-                        YAW_THRUST_GIVE * params[PA_AINV + 0] * thrust)
-    if d > 0.0:
-        thrust -= d / params[PA_AINV + 0]     # each rotor carries Ainv[i, 0] of the thrust
-        b0 -= d
-        b1 -= d
-        b2 -= d
-        b3 -= d
-        satmask |= 8
     lam = _mix_scale(params, 0.0, 0.0, t2, b0, b1, b2, b3)
-    if lam < 1.0 - YAW_FIT_TOL:     # the give makes the yaw fit exactly: no flag on rounding
+    if lam < 1.0:
         t2 *= lam
         satmask |= 4
     out[L.O_THRUST] = thrust

@@ -415,27 +415,3 @@ def test_rk4_step_work_matches_rk4_step():
     D.rk4_step_work(0.3, 1e-3, x, veh, cmd, dist, b, work)
     np.testing.assert_array_equal(a, b)
     assert np.linalg.norm(a[L.W] - x[L.W]) > 1e-4
-
-
-def test_mix_at_full_throttle_gives_up_thrust_for_yaw():
-    """Issue 10: thrust outranked yaw, so at full throttle the yaw authority was zero. Now the
-    collective gives up to 15 % (PX4's mixer does the same) for a minimum yaw authority of 30 %
-    of the request, and reports it as MIX_THRUST."""
-    vp = VehicleParams()
-    veh = vp.as_array()
-    w = np.empty(4)
-    for tz in (0.3, 1.0):                     # 1.25 / 4.17 N per rotor of yaw pattern
-        sat = D.mix(veh, vp.thrust_max, np.array([0.0, 0.0, tz]), w)
-        assert sat & D.MIX_THRUST and sat & D.MIX_YAW
-        t_got, tau_got = D.achieved_wrench(veh, w)
-        pattern = tz / (4 * vp.c_m)
-        give = min(D.YAW_MIN_AUTHORITY * pattern, D.YAW_THRUST_GIVE * vp.rotor_thrust_max)
-        assert t_got == pytest.approx(vp.thrust_max - 4 * give, rel=1e-9)
-        assert tau_got[2] == pytest.approx(tz * give / pattern, rel=1e-6)   # old mixer: 0
-        assert tau_got[2] >= 0.25 * tz
-        np.testing.assert_allclose(tau_got[:2], 0.0, atol=1e-9)
-    assert D.YAW_MIN_AUTHORITY == 0.3 and D.YAW_THRUST_GIVE == 0.15
-    # at hover the same request fits whole: no thrust is given
-    sat = D.mix(veh, vp.hover_thrust, np.array([0.0, 0.0, 0.3]), w)
-    t_got, tau_got = D.achieved_wrench(veh, w)
-    assert sat == 0 and t_got == pytest.approx(vp.hover_thrust, rel=1e-12)

@@ -29,11 +29,11 @@ REFERENCE_SCENARIOS = tuple(s for s in SCENARIO_NAMES if s not in CLASS_SCENARIO
 @pytest.mark.parametrize('scenario', CLASS_SCENARIOS)
 def test_network_and_pid_fly_every_vehicle_class(matrix, scenario):
     """fntsmc_rbfnn flies every class scenario within 5 cm (measured 0.1-3.2 cm), pid within
-    15 cm (0.4-11.9 cm: heavy_figure8_mismatch, where the thrust it gives up for yaw is
-    altitude it needs). fntsmc (no network) and se3 have no integral action: the +30 % mass
-    cases cost them up to metres, so they are held to the nominal and wind cases' 1 m."""
+    10 cm (0.4-5.8 cm). fntsmc (no network) and se3 have no integral action: the +30 % mass
+    cases cost them 0.5-8 m (se3 on the reference saturates its thrust), so they are held to the
+    nominal and wind cases' 1 m."""
     sc = get_scenario(scenario)
-    for controller, bound in (('fntsmc_rbfnn', 0.05), ('pid', 0.15)):
+    for controller, bound in (('fntsmc_rbfnn', 0.05), ('pid', 0.10)):
         m = matrix[(controller, scenario)]
         assert not m['diverged'], (controller, m)
         assert m['rmse_position_m'] < bound, (controller, m)
@@ -166,26 +166,3 @@ def test_unknown_names_are_refused():
         get_scenario('helixx')
     with pytest.raises(ConfigError, match='unknown controller'):
         make_controller('lqr')
-
-
-@pytest.mark.parametrize('controller,bound', [('fntsmc_rbfnn', 0.646), ('pid', 0.666),
-                                              ('se3', 0.70)])
-def test_climb_and_yaw_at_full_throttle_keeps_tracking_yaw(controller, bound):
-    """Issue 10: a 5 m climb at full throttle with a 1.5 rad yaw step at once. Thrust used to
-    outrank yaw, so the yaw waited for the climb: yaw RMS over the first 2.5 s was 0.662
-    (fntsmc_rbfnn), 0.686 (pid), 0.718 rad (se3). The mixer (and the fntsmc half's own
-    feasibility step) now gives up to 15 % of the thrust to keep 30 % of the yaw: 0.630, 0.646,
-    0.681 rad (bounds halfway)."""
-    from scipy.spatial.transform import Rotation
-    sc = get_scenario('step').with_(
-        trajectory_params={'p_from': (0.0, 0.0, 1.0), 'p_to': (0.0, 0.0, 6.0), 't_step': 0.0,
-                           'yaw': 1.5},
-        initial_state=State(position=(0.0, 0.0, 1.0)), duration=4.0, metric_start=0.0)
-    log = sim.run(sc, controller).log
-    t = log['t']
-    yaw = Rotation.from_quat(log['quaternion']).as_euler('ZYX')[:, 0]
-    early = t < 2.5
-    assert np.sqrt(np.mean((yaw[early] - 1.5) ** 2)) < bound
-    # a full climb: at the loops' thrust cap (0.9 of the maximum), less what went to yaw
-    assert log['thrust'][early].max() > 0.75 * VehicleParams().thrust_max
-    assert log['position'][-1, 2] > 5.0
