@@ -4,11 +4,11 @@ Vehicle classes (:data:`VEHICLE_CLASSES`): ``micro`` (30 g, Crazyflie class, 72 
 ``small`` (0.5 kg, config/vehicle_0p5kg.yaml), ``reference`` (1.5 kg), ``heavy`` (5 kg, 80 ms
 rotors). Each has ``<class>_circle``, ``<class>_figure8`` (nominal), ``<class>_figure8_wind``
 (3 m/s wind with gusts) and ``<class>_figure8_mismatch`` (the vehicle 30 % heavier in mass and
-inertia than the controller believes). The reference class's are ``circle`` and ``figure8``
-from hover at their start, and ``figure8_wind`` without the mismatch of the older scenario of
-that name (which has both). The reference shapes are flown with their frequencies times sqrt(r_p), so the accelerations scale
-with the class's position bandwidth ratio r_p (core/schedule.py): a vehicle whose loops are
-slower is asked for proportionally gentler manoeuvres, not for smaller ones.
+inertia than the controller believes); ``reference_figure8_wind`` is wind alone, where the
+older ``figure8_wind`` has wind and mismatch together. The reference shapes are flown with
+their frequencies times sqrt(r_p), so the accelerations scale with the class's position
+bandwidth ratio r_p (core/schedule.py): a vehicle whose loops are slower is asked for
+proportionally gentler manoeuvres, not for smaller ones.
 
 ``helix_disturbed`` is the check of algorithm.md 6.2 in ENU: the 1.5 kg reference vehicle with
 drag, a controller whose mass and inertia are 10 % low, the listed force and torque disturbances
@@ -171,7 +171,8 @@ def _build():
                  'step', {'p_from': (0.0, 0.0, 1.0), 'p_to': (1.0, 1.0, 2.0), 't_step': 2.0},
                  duration=15.0, initial_state=hover_point),
         Scenario('circle', 'circle of radius 1 m at 1 rad/s, 1 m up, from rest at its start',
-                 'circle', dict(_CIRCLE), duration=20.0, initial_state=State(position=(1.0, 0.0, 1.0))),
+                 'circle', dict(_CIRCLE), duration=20.0,
+                 initial_state=State(position=(1.0, 0.0, 1.0))),
         Scenario('helix', 'algorithm.md 6.2 helix, exact model, no disturbance',
                  'helix', dict(_HELIX), duration=30.0),
         Scenario('figure8', 'Lissajous figure eight, 1.5 x 0.75 m at 0.8 rad/s, 1 m up',

@@ -77,7 +77,8 @@ def test_scaled_gains_are_the_loop_slowed_in_time():
     np.testing.assert_allclose(eff['rbfnn']['gamma'], r * r * np.asarray(cfg['rbfnn']['gamma']))
     np.testing.assert_allclose(eff['rbfnn']['s_norm'], np.asarray(cfg['rbfnn']['s_norm']) / r)
     rho = np.asarray(cfg['fntsmc']['rho'])
-    np.testing.assert_allclose(eff['fntsmc']['k2'], np.asarray(cfg['fntsmc']['k2']) * r ** (2 - rho))
+    np.testing.assert_allclose(eff['fntsmc']['k2'],
+                               np.asarray(cfg['fntsmc']['k2']) * r ** (2 - rho))
     np.testing.assert_allclose(eff['fntsmc']['alpha'], cfg['fntsmc']['alpha'])   # shape kept
 
 
