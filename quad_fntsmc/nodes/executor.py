@@ -19,9 +19,9 @@ every callback runs to completion in turn) and rclpy's one-callback-per-``spin_o
 It uses rclpy's own wait-set binding (``rclpy.impl.implementation_singleton``), the same one
 rclpy's executors use, and private members of rclpy's ``Executor`` (``_guard``, ``_sigint_gc``).
 So it is used only on the rclpy it was written and tested for (:data:`WRITTEN_FOR`, Jazzy):
-:func:`supported` checks the installed version and those members, and
-``common.make_executor`` falls back to rclpy's SingleThreadedExecutor, with a warning, on any
-other. ``QUAD_FNTSMC_EXECUTOR=single`` selects rclpy's executor outright.
+:func:`supported` checks the installed version and the wait-set binding,
+``common.make_executor`` those members, and it falls back to rclpy's SingleThreadedExecutor,
+with a warning, on any other rclpy. ``QUAD_FNTSMC_EXECUTOR=single`` selects rclpy's executor outright.
 """
 
 import contextlib
