@@ -89,3 +89,62 @@ def test_truncated_messages_raise():
     for cut in (1, 4, 30):
         with pytest.raises(cdr.CdrError):
             cdr.decode_multidof(traj[:-cut])
+
+
+# ---------------------------------------------------------------------------------------------
+# fuzzing (issue 10): whatever the bytes, a decoder returns or raises CdrError, nothing else
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+_DECODERS = (cdr.decode_odometry, cdr.decode_multidof, cdr.decode_wrench_stamped,
+             cdr.decode_clock, cdr.decode_header_stamp)
+
+
+def _valid_payloads():
+    return [serialize_message(Odometry()), serialize_message(Clock()),
+            cdr.encode_wrench_stamped(5, 'base_link', (1.0, 2.0, 3.0), (0.1, 0.2, 0.3)),
+            cdr.encode_multidof(7, 'odom', ['base_link', 'jerk_snap'], [(0.0,) * 7] * 2,
+                                [(1.0,) * 6] * 2, [(2.0,) * 6] * 2)]
+
+
+def _decode_or_cdr_error(payload):
+    for decode in _DECODERS:
+        try:
+            decode(payload)
+        except cdr.CdrError:
+            pass
+
+
+FUZZ = settings(max_examples=300, deadline=None, derandomize=True)
+
+
+@FUZZ
+@given(st.binary(max_size=1200))
+def test_random_bytes_decode_or_raise_cdr_error(payload):
+    _decode_or_cdr_error(payload)
+    _decode_or_cdr_error(b'\x00\x01\x00\x00' + payload)       # past the encapsulation check
+
+
+@FUZZ
+@given(data=st.data())
+def test_truncated_and_bit_flipped_payloads_decode_or_raise_cdr_error(data):
+    payload = bytearray(data.draw(st.sampled_from(_valid_payloads())))
+    cut = data.draw(st.integers(0, len(payload)))
+    _decode_or_cdr_error(bytes(payload[:cut]))
+    # flips anywhere, and more often in the first 48 bytes: the header, its frame id and the
+    # first lengths and names, where a flip changes how the rest is read
+    for _ in range(data.draw(st.integers(1, 8))):
+        top = data.draw(st.sampled_from([len(payload), min(48, len(payload))]))
+        i = data.draw(st.integers(0, top - 1))
+        payload[i] ^= 1 << data.draw(st.integers(0, 7))
+    _decode_or_cdr_error(bytes(payload))
+
+
+@FUZZ
+@given(count=st.integers(2 ** 20, 2 ** 32 - 1), where=st.sampled_from([8, 12, 16, 20, 24]))
+def test_huge_counts_are_refused_not_allocated(count, where):
+    """A corrupted string or sequence length must not make the decoder build a list of
+    billions: the count is checked against the bytes left first."""
+    import struct
+    payload = bytearray(cdr.encode_multidof(7, 'odom', ['a'], [(0.0,) * 7], [(0.0,) * 6], []))
+    payload[where:where + 4] = struct.pack('<I', count)
+    _decode_or_cdr_error(bytes(payload))
