@@ -15,6 +15,7 @@ drag, a controller whose mass and inertia are 10 % low, the listed force and tor
 from t = 10 s, helix P_d = [cos 0.5t, sin 0.5t, 1 + 0.1t] m from rest at the origin.
 """
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 
@@ -121,12 +122,18 @@ _FIGURE8 = {'center': (0.0, 0.0, 1.0), 'amp_x': 1.5, 'amp_y': 0.75, 'omega': 0.8
 _WIND = dict(wind_mean=(3.0, 1.0, 0.0), gust_intensity=1.0, gust_length=50.0, seed=7)
 
 
+@functools.lru_cache(maxsize=1)
+def _default_position_gains():
+    """fntsmc_rbfnn's validated default position gains (read once: ``agile`` runs per sample
+    of the vehicle-range Monte Carlo). Read only."""
+    from quad_fntsmc.core.controllers import validate_controller_gains
+    return validate_controller_gains('fntsmc_rbfnn')['position']
+
+
 def agile(params, vehicle):
     """``params`` (circle or figure8) with omega times sqrt(r_p) of ``vehicle``."""
-    from quad_fntsmc.core.controllers import validate_controller_gains
     from quad_fntsmc.core.schedule import position_ratio
-    pos = validate_controller_gains('fntsmc_rbfnn')['position']
-    r = position_ratio('fntsmc_rbfnn', pos, vehicle)
+    r = position_ratio('fntsmc_rbfnn', _default_position_gains(), vehicle)
     return {**params, 'omega': params['omega'] * math.sqrt(r)}
 
 

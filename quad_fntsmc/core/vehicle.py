@@ -75,6 +75,12 @@ TWR_ODD = 1.5
 """A thrust-to-weight ratio below this warns (little margin to hold altitude while tilting)."""
 
 
+def _scaled(value, factor):
+    """A scalar or 3-tuple field value times ``factor``, as a float or a tuple of floats."""
+    out = np.asarray(value, dtype=np.float64) * factor
+    return tuple(float(v) for v in out) if out.ndim else float(out)
+
+
 @dataclass(frozen=True)
 class VehicleParams:
     """A quadrotor's physical parameters, validated on construction (raises ConfigError).
@@ -163,8 +169,7 @@ class VehicleParams:
         kl = given['arm_length'] / REFERENCE['arm_length']
         for name, (a, b) in SCALING.items():
             if getattr(self, name) is None:
-                ref = np.asarray(REFERENCE[name], dtype=np.float64) * km ** a * kl ** b
-                object.__setattr__(self, name, tuple(ref) if ref.ndim else float(ref))
+                object.__setattr__(self, name, _scaled(REFERENCE[name], km ** a * kl ** b))
         left = [n for n in ('tau_up', 'tau_down') if getattr(self, n) is None]
         for name in left:
             object.__setattr__(self, name, REFERENCE[name])
@@ -221,8 +226,7 @@ class VehicleParams:
             km = kl = 1.0       # validation names the bad field
         for name, (a, b) in SCALING.items():
             if name not in given and math.isfinite(km * kl) and km > 0 and kl > 0:
-                ref = np.asarray(getattr(self, name), dtype=np.float64) * km ** a * kl ** b
-                values[name] = tuple(ref) if ref.ndim else float(ref)
+                values[name] = _scaled(getattr(self, name), km ** a * kl ** b)
         return VehicleParams.from_mapping(values)
 
     # ----- derived quantities -------------------------------------------------------------
