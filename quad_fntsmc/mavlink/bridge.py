@@ -35,6 +35,7 @@ reason on refusal): :meth:`wait_ready`, :meth:`arm`, :meth:`disarm`, :meth:`take
 
 import collections
 import math
+import statistics
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -162,28 +163,50 @@ class BootClock:
     """Map the autopilot's ``time_boot_ms`` onto a local clock [ns], monotonically.
 
     The target offset is the smallest (receive time - boot time) seen, the floor of the
-    transport delay, allowed to creep up by ``DRIFT`` per unit of boot time (clock drift). The
-    offset in use moves toward it by at most ``SLEW`` per unit of boot time, so consecutive
-    stamps keep the autopilot's own spacing to within 1 % and never go back: a controller that
-    takes its dt from the stamps never sees a jump. A sample that disagrees with the offset by
-    more than ``JUMP_NS``, or a boot time that goes back (a reboot, a SITL speed change),
-    restarts the map.
+    transport delay, allowed to creep up by ``DRIFT`` per unit of boot time (the two clocks'
+    rates differ: ArduPilot's SITL ran 1.5-2e-4 slow on a loaded machine). The offset in use
+    moves toward it by at most ``SLEW`` per unit of boot time, so consecutive stamps keep the
+    autopilot's own spacing to within 1 % and do not go back: a controller that takes its dt
+    from the stamps never sees a jump.
+
+    A sample received more than ``JUMP_NS`` late is a late reception (a stalled receiver, a
+    loaded machine): it changes nothing, as the floor ignores it. Only when every sample stays
+    that late for ``LATE_RESTART_MS`` of boot time and of local time has the boot clock lost
+    time (a paused autopilot; a backlog read in one burst spans boot time only), and the map
+    restarts at the floor of those samples: the stamps step forward. A
+    sample that arrives more than ``JUMP_NS`` early, or a boot time that goes back (a reboot, a
+    SITL speed change), restarts the map at once: the stamps step back.
     """
 
-    DRIFT = 1e-4
+    DRIFT = 1e-3
     SLEW = 0.01
     JUMP_NS = 250_000_000
+    LATE_RESTART_MS = 1000
 
     def __init__(self):
         self.offset_ns = self.target_ns = None
         self._last_boot_ms = None
+        self._late = None      # the first late sample's boot ms and local ns, the late floor
 
     def stamp(self, boot_ms: int, received_ns: int) -> int:
         """Local time [ns] of boot time ``boot_ms``, updating the map with this reception."""
         sample = received_ns - boot_ms * 1_000_000
         last = self._last_boot_ms
-        if self.offset_ns is None or boot_ms < last or abs(sample - self.offset_ns) > self.JUMP_NS:
-            self.offset_ns = self.target_ns = sample
+        restart = None
+        if self.offset_ns is None or boot_ms < last or sample < self.offset_ns - self.JUMP_NS:
+            restart = sample
+        elif sample > self.offset_ns + self.JUMP_NS:
+            since_ms, since_ns, floor = self._late or (boot_ms, received_ns, sample)
+            self._late = since_ms, since_ns, min(floor, sample)
+            # as long in both clocks: a backlog read in one burst spans boot time, not local
+            if min(boot_ms - since_ms, (received_ns - since_ns) // 1_000_000) >= \
+                    self.LATE_RESTART_MS:
+                restart = self._late[2]
+        else:
+            self._late = None
+        if restart is not None:
+            self.offset_ns = self.target_ns = restart
+            self._late = None
         else:
             elapsed_ns = (boot_ms - last) * 1_000_000
             self.target_ns = min(self.target_ns + self.DRIFT * elapsed_ns, sample)
@@ -570,27 +593,33 @@ class Bridge:
 
     # ----- status ----------------------------------------------------------------------------
     def status(self):
-        """The vehicle and bridge status as plain values (for ``~/status`` and diagnostics)."""
+        """The vehicle and bridge status as plain values (for ``~/status`` and diagnostics).
+
+        Only copies are taken under the lock: the receive thread waits for it with every sample,
+        so nothing slow may run there (numpy's first ``median`` imports ``numpy.ma``: 0.5 s on
+        a loaded machine, which once stalled the odometry the moment tracking began)."""
         with self.lock:
             v = self.vehicle
             now = time.monotonic()
-            return {'backend': 'mavlink', 'autopilot': self.flavour.name if self.flavour else '',
-                    'state': self.state, 'reason': self.reason, 'armed': v.armed,
-                    'mode': v.mode, 'landed': v.landed, 'ready': self._ready(),
-                    'prearm_ok': v.prearm_ok,
-                    'estimator_ok': v.ekf_ok if v.ekf_ok is not None else v.position_valid,
-                    'position_valid': v.position_valid, 'link_ok': not self.link_lost,
-                    'tracking': self.tracking, 'level': self.config.level,
-                    # odometry stamp -> its setpoint here [s], over the last LATENCY_WINDOW
-                    'latency_p50_s': float(np.median(self.latency_s)) if self.latency_s
-                    else math.nan,
-                    'latency_max_s': max(self.latency_s) if self.latency_s else math.nan,
-                    'hover_thrust': self.hover, 'tilt_max_rad': self.tilt_max,
-                    'heartbeat_age_s': math.inf if v.heartbeat_wall is None
-                    else now - v.heartbeat_wall,
-                    'position_age_s': math.inf if v.position_wall is None
-                    else now - v.position_wall,
-                    **self.counts, **{f'link_{k}': n for k, n in self.link.counters.items()}}
+            latency = sorted(self.latency_s)
+            values = {
+                'backend': 'mavlink', 'autopilot': self.flavour.name if self.flavour else '',
+                'state': self.state, 'reason': self.reason, 'armed': v.armed,
+                'mode': v.mode, 'landed': v.landed, 'ready': self._ready(),
+                'prearm_ok': v.prearm_ok,
+                'estimator_ok': v.ekf_ok if v.ekf_ok is not None else v.position_valid,
+                'position_valid': v.position_valid, 'link_ok': not self.link_lost,
+                'tracking': self.tracking, 'level': self.config.level,
+                'hover_thrust': self.hover, 'tilt_max_rad': self.tilt_max,
+                'heartbeat_age_s': math.inf if v.heartbeat_wall is None
+                else now - v.heartbeat_wall,
+                'position_age_s': math.inf if v.position_wall is None
+                else now - v.position_wall,
+                **self.counts, **{f'link_{k}': n for k, n in self.link.counters.items()}}
+        # odometry stamp -> its setpoint here [s], over the last LATENCY_WINDOW setpoints
+        values['latency_p50_s'] = statistics.median(latency) if latency else math.nan
+        values['latency_max_s'] = latency[-1] if latency else math.nan
+        return values
 
     def _publish_status(self, force=False):
         values = self.status()

@@ -84,7 +84,50 @@ def test_boot_clock_restarts_on_a_reboot_or_a_jump():
     t = clock.stamp(5000, 10_000_000_000)
     assert clock.stamp(5020, 10_020_000_000) == t + 20_000_000
     assert clock.stamp(100, 10_040_000_000) == 10_040_000_000       # boot time went back
-    assert clock.stamp(120, 11_060_000_000) == 11_060_000_000       # 1 s disagreement
+    assert clock.stamp(1120, 10_060_000_000) == 10_060_000_000      # 1 s early: jumped ahead
+
+
+def test_boot_clock_ignores_a_late_burst_and_restarts_on_lost_time():
+    """A receiver stalled for 0.6 s, then for 1.4 s (each backlog read in one burst, then the
+    samples on time again): the stamps keep the 20 ms spacing and the map its offset. An
+    autopilot that paused for 1.5 s (every sample late by 1.5 s from then on): after 1 s of
+    late samples the map restarts at their floor."""
+    clock = BootClock()
+    base = 10_000_000_000
+    delay = 5_000_000
+    stamps = [clock.stamp(20 * k, base + 20 * k * 1_000_000 + delay) for k in range(100)]
+    for k in range(100, 130):                         # all received at once, 0.6 s late
+        stamps.append(clock.stamp(20 * k, base + 130 * 20_000_000 + delay))
+    for k in range(130, 200):                         # a 1.4 s backlog, read within 0.1 s
+        stamps.append(clock.stamp(20 * k, base + 200 * 20_000_000 + (k - 130) * 1_000_000))
+    for k in range(200, 230):                         # the queue drained
+        stamps.append(clock.stamp(20 * k, base + 20 * k * 1_000_000 + delay))
+    gaps = np.diff(stamps)
+    assert gaps.min() >= 19_800_000 and gaps.max() <= 20_200_000       # within 1 %, no jump
+    assert abs(stamps[-1] - (base + 229 * 20_000_000 + delay)) < 100_000
+    lost = 1_500_000_000
+    late = [clock.stamp(20 * k, base + 20 * k * 1_000_000 + delay + lost + (k % 3) * 1_000_000)
+            for k in range(230, 330)]
+    restart = next(i for i, t in enumerate(late) if t > base + (230 + i) * 20_000_000 + lost / 2)
+    assert 50 <= restart <= 51                        # 1 s of late samples at 20 ms
+    assert abs(late[-1] - (base + 329 * 20_000_000 + delay + lost)) < 100_000   # their floor
+
+
+def test_boot_clock_follows_a_slow_autopilot_clock():
+    """Boot time 3e-4 slow against the local clock (ArduPilot's SITL measured 1.5-2e-4 slow on
+    a loaded machine), 2-30 ms of delay: after 10 min the map is still within 3 ms of receive
+    time - floor, and the stamps never go back."""
+    rng = np.random.default_rng(5)
+    clock = BootClock()
+    base, floor = 10_000_000_000, 2_000_000
+    stamps, sent = [], []
+    for k in range(30_000):
+        boot_ms = 20 * k
+        local_send = base + int(boot_ms * 1_000_000 * (1 + 3e-4))
+        sent.append(local_send)
+        stamps.append(clock.stamp(boot_ms, local_send + floor + int(rng.exponential(8e6))))
+    assert np.diff(stamps).min() > 0
+    assert abs(stamps[-1] - (sent[-1] + floor)) < 3_000_000
 
 
 # ----- tilt clip ---------------------------------------------------------------------------------
@@ -188,3 +231,31 @@ def test_setpoint_latency_is_reported_over_a_window():
     assert status['latency_p50_s'] == pytest.approx(0.020)
     assert status['latency_max_s'] == pytest.approx(0.030)      # the 500 ms one has left
     assert bridge.counts['setpoints_in'] == 2 + 3 * LATENCY_WINDOW
+
+
+def test_status_computes_outside_the_lock(monkeypatch):
+    """The receive thread takes the bridge lock with every sample: the status takes copies
+    under it and computes the latency figures after. A median that takes 0.3 s (numpy's first
+    one imported numpy.ma, 0.5 s on a loaded machine, and stalled the odometry as tracking
+    began) leaves the lock free."""
+    import statistics
+    import threading
+    import time
+    bridge = _bridge(ARDUPILOT)
+    bridge.link.counters = {}
+    bridge.latency_s.extend([0.01, 0.02, 0.03])
+    slow = statistics.median
+
+    def median(values):
+        time.sleep(0.3)
+        return slow(values)
+    monkeypatch.setattr(statistics, 'median', median)
+    out = {}
+    worker = threading.Thread(target=lambda: out.update(bridge.status()))
+    worker.start()
+    time.sleep(0.1)                                   # inside the slow median by now
+    free = bridge.lock.acquire(timeout=0.05)
+    if free:
+        bridge.lock.release()
+    worker.join()
+    assert free and out['latency_p50_s'] == pytest.approx(0.02)

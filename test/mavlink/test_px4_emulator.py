@@ -219,8 +219,10 @@ def test_arming_is_refused_with_a_reason_until_ready(make):
     assert not client.of_type('SYS_STATUS')[-1].onboard_control_sensors_health & \
         D.MAV_SYS_STATUS_PREARM_CHECK
     assert wait_until(lambda: emulator.time_s > 1.15, 2.0)
-    assert client.of_type('SYS_STATUS')[-1].onboard_control_sensors_health & \
-        D.MAV_SYS_STATUS_PREARM_CHECK
+    # the next SYS_STATUS (10 Hz) says so: on a loaded machine the last one received may still
+    # be one sent before the second
+    assert wait_until(lambda: client.of_type('SYS_STATUS')[-1].onboard_control_sensors_health &
+                      D.MAV_SYS_STATUS_PREARM_CHECK, 1.0)
     assert client.of_type('GPS_RAW_INT')[-1].fix_type == 3
     assert client.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1).accepted
     assert wait_until(lambda: client.link.last_heartbeat[1].armed, 1.5)
