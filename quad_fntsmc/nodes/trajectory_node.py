@@ -54,13 +54,25 @@ PATH_POINTS = 200
 
 
 class _Switch:
-    """A transfer piece until ``t_switch``, then ``after`` (both core trajectories)."""
+    """A transfer piece until ``after.t0``, then ``after`` (both core trajectories); ``t`` [s]
+    a time or an array of times (``~/path``)."""
 
     def __init__(self, transfer, after):
         self.transfer, self.after = transfer, after
 
+    @property
+    def t0(self):
+        return self.transfer.t0
+
     def sample(self, t):
-        return self.transfer.sample(t) if t < self.after.t0 else self.after.sample(t)
+        if np.ndim(t) == 0:
+            return self.transfer.sample(t) if t < self.after.t0 else self.after.sample(t)
+        t = np.asarray(t, dtype=float)
+        out = np.array(self.after.sample(t), dtype=float)
+        before = t < self.after.t0
+        if before.any():
+            out[before] = self.transfer.sample(t[before])
+        return out
 
 
 class _Anchored:
