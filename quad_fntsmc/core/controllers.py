@@ -16,6 +16,7 @@ Default gains come from ``config/gains_<family>.yaml``; ``gains=`` overrides any
 """
 
 import math
+from math import isfinite as _isfinite
 
 import numba
 import numpy as np
@@ -24,7 +25,8 @@ from quad_fntsmc.core import fntsmc, layout as L, pid, schedule, se3
 from quad_fntsmc.core.config import find_config_file, load_yaml
 from quad_fntsmc.core.gains import validate_gains
 from quad_fntsmc.core.mathutil import JIT
-from quad_fntsmc.core.types import AttitudeSetpoint, Command, PositionInfo, RatesCommand
+from quad_fntsmc.core.types import (AttitudeSetpoint, Command, PositionInfo, RatesCommand,
+                                    Reference, State, command_from_out)
 from quad_fntsmc.core.vehicle import VehicleParams
 from quad_fntsmc.errors import ConfigError
 
@@ -80,6 +82,77 @@ def attitude_rates_step(kind, dt, meas, attsp, params, mem, rout):
             rout[k] = 0.0
     else:
         fntsmc.attitude_rates_step(dt, meas, attsp, params, mem, rout)
+
+
+# the cascade's work array: the halves' kernel buffers and the cascade's setpoint and info, one
+# float64 array (offsets below) so that one compiled call runs a whole cascade step
+W_PMEAS = 0
+W_REF = W_PMEAS + L.MEAS_SIZE
+W_PSP = W_REF + L.REF_SIZE
+W_PINFO = W_PSP + L.ATTSP_SIZE
+W_AMEAS = W_PINFO + L.PINFO_SIZE
+W_ASP = W_AMEAS + L.MEAS_SIZE
+W_AOUT = W_ASP + L.ATTSP_SIZE
+W_SP = W_AOUT + L.OUT_SIZE
+W_INFO = W_SP + L.ATTSP_SIZE
+W_SIZE = W_INFO + L.PINFO_SIZE
+
+
+@numba.njit(**JIT)
+def _fill_meas(meas, p, v, q, w, adapt):
+    """meas[P, V, Q, W] = p [m], v [m/s], q (x, y, z, w), w [rad/s]; meas[ADAPT] = adapt."""
+    for k in range(3):
+        meas[k] = p[k]
+        meas[3 + k] = v[k]
+        meas[10 + k] = w[k]
+    for k in range(4):
+        meas[6 + k] = q[k]
+    meas[L.ADAPT] = adapt
+
+
+@numba.njit(**JIT)
+def cascade_step(kind, run_position, dt_p, dt_a, adapt, p, v, q, w, rp, rv, ra, rj, rs, yaw,
+                 yaw_rate, yaw_acc, work, pparams, pmem, aparams, amem):
+    """One step of a cascade of controller ``kind`` on the work array (``W_*`` offsets), as the
+    halves' own ``update`` calls would run it, in one call.
+
+    The state (p [m], v [m/s], q (x, y, z, w), w [rad/s]) and ``adapt`` (1.0 / 0.0) are packed
+    into each half's measurement. When ``run_position``, the reference (rp [m], rv [m/s],
+    ra [m/s^2], rj [m/s^3], rs [m/s^4], yaw [rad], yaw_rate [rad/s], yaw_acc [rad/s^2]) is packed
+    and the position half steps with ``dt_p`` [s]; its setpoint and info are copied to the
+    cascade's (W_SP, W_INFO). The attitude half then steps with ``dt_a`` [s] on the cascade's
+    setpoint (valid flag as 1.0 / 0.0, as AttitudeSetpoint carries it) into W_AOUT.
+    """
+    pmeas = work[W_PMEAS:W_PMEAS + L.MEAS_SIZE]
+    ref = work[W_REF:W_REF + L.REF_SIZE]
+    psp = work[W_PSP:W_PSP + L.ATTSP_SIZE]
+    pinfo = work[W_PINFO:W_PINFO + L.PINFO_SIZE]
+    ameas = work[W_AMEAS:W_AMEAS + L.MEAS_SIZE]
+    asp = work[W_ASP:W_ASP + L.ATTSP_SIZE]
+    aout = work[W_AOUT:W_AOUT + L.OUT_SIZE]
+    sp = work[W_SP:W_SP + L.ATTSP_SIZE]
+    info = work[W_INFO:W_INFO + L.PINFO_SIZE]
+    if run_position:
+        _fill_meas(pmeas, p, v, q, w, adapt)
+        for k in range(3):
+            ref[k] = rp[k]
+            ref[3 + k] = rv[k]
+            ref[6 + k] = ra[k]
+            ref[9 + k] = rj[k]
+            ref[12 + k] = rs[k]
+        ref[L.RYAW] = yaw
+        ref[L.RYAW_RATE] = yaw_rate
+        ref[L.RYAW_ACC] = yaw_acc
+        position_step(kind, dt_p, pmeas, ref, pparams, pmem, psp, pinfo)
+        for k in range(L.ATTSP_SIZE):
+            sp[k] = psp[k]
+        for k in range(L.PINFO_SIZE):
+            info[k] = pinfo[k]
+    _fill_meas(ameas, p, v, q, w, adapt)
+    for k in range(L.ATTSP_SIZE):
+        asp[k] = sp[k]
+    asp[L.SP_VALID] = 1.0 if sp[L.SP_VALID] > 0.5 else 0.0
+    attitude_step(kind, dt_a, ameas, asp, aparams, amem, aout)
 
 
 RATE_OUTPUT_NAMES = ('fntsmc_rbfnn', 'fntsmc', 'pid')
@@ -283,7 +356,8 @@ class CascadeController:
     """Position half + attitude half, as one controller (``update(t, state, ref) -> Command``).
 
     The position half runs at ``position_rate_hz`` (every call when None), the attitude half at
-    every call.
+    every call. ``setpoint`` (AttitudeSetpoint) and ``info`` (PositionInfo) are the position
+    half's latest outputs (None before the first update; ``reset`` clears ``setpoint``).
     """
 
     def __init__(self, name, vehicle=None, gains=None, rate_hz=500.0, position_rate_hz=None):
@@ -301,13 +375,46 @@ class CascadeController:
             check(self.position.gains, self.attitude.gains)
         self._pos_period = None if position_rate_hz is None else 1.0 / position_rate_hz
         self._t_next_pos = None
-        self.setpoint = None
-        self.info = None
+        # the halves' kernel buffers become views of one work array (cascade_step runs on it)
+        self._work = w = np.zeros(W_SIZE)
+        pos, att = self.position, self.attitude
+        pos._meas, pos._ref = w[W_PMEAS:W_REF], w[W_REF:W_PSP]
+        pos._attsp, pos._pinfo = w[W_PSP:W_PINFO], w[W_PINFO:W_AMEAS]
+        att._meas, att._attsp, att._out = w[W_AMEAS:W_ASP], w[W_ASP:W_AOUT], w[W_AOUT:W_SP]
+        # setpoint / info: an object (set by assignment or the general path) or the work array
+        # (W_SP / W_INFO, written by cascade_step; the object is built on first access); the
+        # cascade reads its outputs by slicing self._work, never through views kept aside
+        self._sp_obj = self._info_obj = None
+        self._sp_in_work = self._info_in_work = False
 
     @property
     def vehicle(self):
         """The controller's nominal vehicle."""
         return self.position.vehicle
+
+    @property
+    def setpoint(self):
+        """The position half's latest AttitudeSetpoint (None before the first update)."""
+        if self._sp_obj is None and self._sp_in_work:
+            self._sp_obj = AttitudeSetpoint.from_array(self._work[W_SP:W_INFO])
+        return self._sp_obj
+
+    @setpoint.setter
+    def setpoint(self, value):
+        self._sp_obj = value
+        self._sp_in_work = False
+
+    @property
+    def info(self):
+        """The position half's latest PositionInfo (None before the first update)."""
+        if self._info_obj is None and self._info_in_work:
+            self._info_obj = PositionInfo.from_array(self._work[W_INFO:W_SIZE])
+        return self._info_obj
+
+    @info.setter
+    def info(self, value):
+        self._info_obj = value
+        self._info_in_work = False
 
     def reset(self):
         """Forget all internal state."""
@@ -317,8 +424,57 @@ class CascadeController:
         self.setpoint = None
 
     def update(self, t, state, ref, adapt=True):
-        """One control step at time ``t`` [s]; returns the Command (check ``.valid``)."""
-        due = self.setpoint is None or self._pos_period is None or t >= self._t_next_pos - 1e-9
+        """One control step at time ``t`` [s]; returns the Command (check ``.valid``).
+
+        A State and a Reference (exact types) take one compiled call (cascade_step) on
+        preallocated buffers; anything else goes through the halves' ``update``. Same values.
+        """
+        due = (self._sp_obj is None and not self._sp_in_work) or self._pos_period is None or \
+            t >= self._t_next_pos - 1e-9
+        if type(state) is not State or type(ref) is not Reference or \
+                not (due or self._sp_in_work):
+            return self._update_halves(t, state, ref, adapt, due)
+        pos, att = self.position, self.attitude
+        a = 1.0 if adapt else 0.0
+        # each half's _dt(t), inlined (the position half's only when it runs)
+        tf = float(t)
+        finite = _isfinite(tf)
+        if due:
+            tp = pos._t_prev
+            if tp is None or not finite:
+                dt_p = pos.dt_nominal
+            else:
+                dt_p = tf - tp
+                dt_p = DT_MIN if DT_MIN > dt_p else dt_p       # = min(max(., DT_MIN), DT_MAX)
+                dt_p = DT_MAX if DT_MAX < dt_p else dt_p
+            if finite:
+                pos._t_prev = tf
+        else:
+            dt_p = 0.0
+        tp = att._t_prev
+        if tp is None or not finite:
+            dt_a = att.dt_nominal
+        else:
+            dt_a = tf - tp
+            dt_a = DT_MIN if DT_MIN > dt_a else dt_a
+            dt_a = DT_MAX if DT_MAX < dt_a else dt_a
+        if finite:
+            att._t_prev = tf
+        cascade_step(pos.kind, due, dt_p, dt_a, a, state.position, state.velocity,
+                     state.quaternion, state.angular_velocity, ref.position, ref.velocity,
+                     ref.acceleration, ref.jerk, ref.snap, ref.yaw, ref.yaw_rate, ref.yaw_acc,
+                     self._work, pos.params, pos.mem, att.params, att.mem)
+        if due:
+            self._sp_obj = self._info_obj = None
+            self._sp_in_work = self._info_in_work = True
+            if self._pos_period is not None:
+                self._t_next_pos = (t if self._t_next_pos is None else self._t_next_pos) + \
+                    self._pos_period
+        return command_from_out(self._work[W_AOUT:W_SP].copy())
+
+    def _update_halves(self, t, state, ref, adapt, due):
+        """The general path of :meth:`update`: the halves' own ``update`` (any duck-typed
+        state / reference / setpoint)."""
         if due:
             self.setpoint, self.info = self.position.update(t, state, ref, adapt)
             if self._pos_period is not None:

@@ -11,14 +11,27 @@ import numpy as np
 from quad_fntsmc.core import layout as L
 
 _ZERO3 = (0.0, 0.0, 0.0)
+_F64 = np.dtype(np.float64)
+_ND = np.ndarray
+_new = object.__new__
 
 
 def _vec(value, n):
-    arr = np.array(value, dtype=np.float64).reshape(-1)
+    """``value`` as a new float64 array of shape ``(n,)`` (anything ``np.array`` takes and that
+    holds ``n`` values once flattened); ConfigError otherwise.
+
+    The common case, a float64 array of shape ``(n,)``, is one copy and no other allocation; every
+    other input takes the general conversion (same values, same errors).
+    """
+    if type(value) is _ND and value.dtype is _F64 and value.shape == (n,):
+        return value.copy()
+    arr = np.array(value, dtype=np.float64)
     if arr.shape != (n,):
-        from quad_fntsmc.errors import ConfigError
-        msg = f'expected {n} values, got {arr.size}'
-        raise ConfigError(msg)
+        arr = arr.reshape(-1)
+        if arr.shape != (n,):
+            from quad_fntsmc.errors import ConfigError
+            msg = f'expected {n} values, got {arr.size}'
+            raise ConfigError(msg)
     return arr
 
 
@@ -40,10 +53,11 @@ class State:
 
     def __post_init__(self):
         """Store every field as a float64 array of the right length."""
-        object.__setattr__(self, 'position', _vec(self.position, 3))
-        object.__setattr__(self, 'velocity', _vec(self.velocity, 3))
-        object.__setattr__(self, 'quaternion', _vec(self.quaternion, 4))
-        object.__setattr__(self, 'angular_velocity', _vec(self.angular_velocity, 3))
+        d = self.__dict__       # frozen: write the instance dict, as object.__setattr__ does
+        d['position'] = _vec(d['position'], 3)
+        d['velocity'] = _vec(d['velocity'], 3)
+        d['quaternion'] = _vec(d['quaternion'], 4)
+        d['angular_velocity'] = _vec(d['angular_velocity'], 3)
 
     def is_finite(self):
         """True when every field is finite and the quaternion is not zero."""
@@ -63,7 +77,15 @@ class State:
     def from_array(cls, x):
         """From a plant state or measurement array (first 13 entries)."""
         x = np.asarray(x, dtype=np.float64)
-        return cls(x[L.P].copy(), x[L.V].copy(), x[L.Q].copy(), x[L.W].copy())
+        if cls is State and x.ndim == 1 and x.shape[0] >= 13:
+            # one private copy of the 13 entries, the fields are views of it (the values
+            # the constructor would store, without its per-field conversion)
+            c = x[:13].copy()
+            s = _new(cls)
+            s.__dict__.update(position=c[L.P], velocity=c[L.V], quaternion=c[L.Q],
+                              angular_velocity=c[L.W])
+            return s
+        return cls(x[L.P], x[L.V], x[L.Q], x[L.W])     # the constructor copies
 
 
 @dataclass(frozen=True)
@@ -86,10 +108,12 @@ class Reference:
 
     def __post_init__(self):
         """Store vectors as float64 arrays and scalars as floats."""
+        d = self.__dict__       # frozen: write the instance dict, as object.__setattr__ does
         for name in ('position', 'velocity', 'acceleration', 'jerk', 'snap'):
-            object.__setattr__(self, name, _vec(getattr(self, name), 3))
-        for name in ('yaw', 'yaw_rate', 'yaw_acc'):
-            object.__setattr__(self, name, float(getattr(self, name)))
+            d[name] = _vec(d[name], 3)
+        d['yaw'] = float(d['yaw'])
+        d['yaw_rate'] = float(d['yaw_rate'])
+        d['yaw_acc'] = float(d['yaw_acc'])
 
     def to_array(self, out=None):
         """The kernel reference array (layout.REF_SIZE)."""
@@ -120,8 +144,17 @@ class Reference:
     def from_array(cls, r):
         """From a kernel reference array (e.g. ``trajectory.sample(t)``)."""
         r = np.asarray(r, dtype=np.float64)
-        return cls(r[L.RP].copy(), r[L.RV].copy(), r[L.RA].copy(), r[L.RJ].copy(),
-                   r[L.RS].copy(), r[L.RYAW], r[L.RYAW_RATE], r[L.RYAW_ACC])
+        if cls is Reference and r.ndim == 1 and r.shape[0] >= L.REF_SIZE:
+            # one private copy of the sample, the vectors are views of it (the values the
+            # constructor would store, without its per-field conversion)
+            c = r[:L.REF_SIZE].copy()
+            s = _new(cls)
+            s.__dict__.update(position=c[L.RP], velocity=c[L.RV], acceleration=c[L.RA],
+                              jerk=c[L.RJ], snap=c[L.RS], yaw=c.item(L.RYAW),
+                              yaw_rate=c.item(L.RYAW_RATE), yaw_acc=c.item(L.RYAW_ACC))
+            return s
+        return cls(r[L.RP], r[L.RV], r[L.RA], r[L.RJ], r[L.RS],     # the constructor copies
+                   r[L.RYAW], r[L.RYAW_RATE], r[L.RYAW_ACC])
 
 
 @dataclass(frozen=True)
@@ -144,11 +177,12 @@ class AttitudeSetpoint:
 
     def __post_init__(self):
         """Normalise field types."""
-        object.__setattr__(self, 'thrust', float(self.thrust))
-        object.__setattr__(self, 'quaternion', _vec(self.quaternion, 4))
-        object.__setattr__(self, 'body_rate', _vec(self.body_rate, 3))
-        object.__setattr__(self, 'body_accel', _vec(self.body_accel, 3))
-        object.__setattr__(self, 'valid', bool(self.valid))
+        d = self.__dict__       # frozen: write the instance dict, as object.__setattr__ does
+        d['thrust'] = float(d['thrust'])
+        d['quaternion'] = _vec(d['quaternion'], 4)
+        d['body_rate'] = _vec(d['body_rate'], 3)
+        d['body_accel'] = _vec(d['body_accel'], 3)
+        d['valid'] = bool(d['valid'])
 
     def to_array(self, out=None):
         """The kernel attitude-setpoint array (layout.ATTSP_SIZE)."""
@@ -164,7 +198,7 @@ class AttitudeSetpoint:
     def from_array(cls, a):
         """From a kernel attitude-setpoint array."""
         a = np.asarray(a, dtype=np.float64)
-        return cls(a[L.SP_THRUST], a[L.SP_Q].copy(), a[L.SP_W].copy(), a[L.SP_WDOT].copy(),
+        return cls(a[L.SP_THRUST], a[L.SP_Q], a[L.SP_W], a[L.SP_WDOT],     # the constructor copies
                    a[L.SP_VALID] > 0.5)
 
 
@@ -222,10 +256,22 @@ class Command:
     @classmethod
     def from_array(cls, o):
         """From a kernel output array."""
-        o = np.asarray(o, dtype=np.float64)
-        return cls(float(o[L.O_THRUST]), o[L.O_TORQUE].copy(), bool(o[L.O_VALID] > 0.5),
-                   bool(o[L.O_SAT] > 0.5), o[L.O_ATT_D].copy(), o[L.O_FHAT].copy(),
-                   o[L.O_S].copy(), float(o[L.O_WNORM]))
+        o = np.array(o, dtype=np.float64)      # one private copy: the vectors are views of it
+        return cls(float(o[L.O_THRUST]), o[L.O_TORQUE], bool(o[L.O_VALID] > 0.5),
+                   bool(o[L.O_SAT] > 0.5), o[L.O_ATT_D], o[L.O_FHAT], o[L.O_S],
+                   float(o[L.O_WNORM]))
+
+
+def command_from_out(o):
+    """``Command.from_array(o)`` for a new float64 kernel output array ``o`` (layout.OUT_SIZE,
+    1-D) that the Command may keep: its vectors are views of ``o``, no copy. Same fields and
+    values; built without the dataclass ``__init__`` (Command has no ``__post_init__``)."""
+    c = _new(Command)
+    c.__dict__.update(thrust=o.item(L.O_THRUST), torque=o[L.O_TORQUE],
+                      valid=o.item(L.O_VALID) > 0.5, saturated=o.item(L.O_SAT) > 0.5,
+                      attitude_d=o[L.O_ATT_D], fhat=o[L.O_FHAT], s=o[L.O_S],
+                      weight_norm=o.item(L.O_WNORM))
+    return c
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,6 @@
 """Closed-loop behaviour of the simulator and every controller (numbers, not smoke)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -9,7 +10,7 @@ from quad_fntsmc.core import sim
 from quad_fntsmc.core.controllers import CONTROLLER_NAMES, make_controller
 from quad_fntsmc.core.disturbance import Disturbance
 from quad_fntsmc.core.scenarios import SCENARIO_NAMES, VEHICLE_CLASSES, get_scenario
-from quad_fntsmc.core.types import Reference, State
+from quad_fntsmc.core.types import AttitudeSetpoint, Command, Reference, State
 from quad_fntsmc.core.vehicle import VehicleParams
 from quad_fntsmc.errors import ConfigError
 
@@ -153,6 +154,115 @@ def test_nan_state_gives_flagged_invalid_command_never_nan():
     cmd = ctrl.update(0.0, bad, Reference(position=(0.0, 0.0, 1.0)))
     assert not cmd.valid
     assert np.isfinite(cmd.thrust) and np.all(np.isfinite(cmd.torque))
+
+
+@pytest.mark.parametrize('controller', CONTROLLER_NAMES)
+@pytest.mark.parametrize('field', ['position', 'velocity', 'quaternion', 'angular_velocity',
+                                   'reference'])
+def test_non_finite_input_gives_flagged_invalid_command_never_nan(controller, field):
+    ctrl = make_controller(controller, VehicleParams())
+    ctrl.update(0.0, State(position=(0.0, 0.0, 1.0)), Reference(position=(0.0, 0.0, 1.0)))
+    state = State(position=(0.0, 0.0, 1.0))
+    ref = Reference(position=(0.0, 0.0, 1.0))
+    if field == 'reference':
+        ref = Reference(position=(0.0, 0.0, 1.0), yaw=np.inf)
+    else:
+        value = getattr(state, field).copy()
+        value[1] = np.nan
+        state = dataclasses.replace(state, **{field: value})
+    cmd = ctrl.update(0.002, state, ref)
+    assert not cmd.valid
+    assert np.isfinite(cmd.thrust) and np.all(np.isfinite(cmd.torque))
+
+
+class _StateLike(State):
+    """A State by value but not by type: the cascade takes its halves' general path."""
+
+
+def _bits(obj):
+    """Every field of a dataclass value as (name, type, bytes): a bit-exact comparison."""
+    return [(f.name, type(getattr(obj, f.name)), np.asarray(getattr(obj, f.name)).tobytes())
+            for f in dataclasses.fields(obj)]
+
+
+@pytest.mark.parametrize('controller', CONTROLLER_NAMES)
+@pytest.mark.parametrize('position_rate_hz', [None, 100.0])
+def test_cascade_update_equals_the_halves_path(controller, position_rate_hz):
+    """update on a State and a Reference (one compiled call on preallocated buffers) returns, bit
+    for bit, what the halves' own update calls return (the path any other state type takes),
+    through NaN inputs, a reset, a repeated time, an assigned setpoint and mixed input types;
+    setpoint and info are the position half's latest outputs."""
+    rng = np.random.default_rng(3)
+    fast = make_controller(controller, position_rate_hz=position_rate_hz)
+    ref_ctrl = make_controller(controller, position_rate_hz=position_rate_hz)
+    assert fast.setpoint is None and fast.info is None
+    for k in range(400):
+        t = 0.002 * k if k != 150 else 0.002 * (k - 1)
+        x = rng.normal(0.0, 0.3, 13)
+        x[6:10] /= np.linalg.norm(x[6:10])
+        if k % 97 == 5:
+            x[2] = np.nan
+        r = rng.normal(0.0, 0.5, 18)
+        adapt = k % 50 != 7
+        if k == 200:
+            fast.reset()
+            ref_ctrl.reset()
+        if k == 260:
+            sp = ref_ctrl.setpoint
+            sp = AttitudeSetpoint(1.1 * sp.thrust, sp.quaternion, sp.body_rate, sp.body_accel)
+            fast.setpoint = ref_ctrl.setpoint = sp
+        state_type = _StateLike if k % 40 in (11, 12, 13) else State
+        a = fast.update(t, state_type(x[0:3], x[3:6], x[6:10], x[10:13]),
+                        Reference.from_array(r), adapt)
+        b = ref_ctrl.update(t, _StateLike(x[0:3], x[3:6], x[6:10], x[10:13]),
+                            Reference.from_array(r), adapt)
+        assert type(a) is Command and _bits(a) == _bits(b), k
+        assert _bits(fast.setpoint) == _bits(ref_ctrl.setpoint), k
+        assert _bits(fast.info) == _bits(ref_ctrl.info), k
+    assert np.array_equal(fast.position.mem, ref_ctrl.position.mem)
+    assert np.array_equal(fast.attitude.mem, ref_ctrl.attitude.mem)
+
+
+@pytest.mark.parametrize('make, error', [
+    (lambda: State(position=(1.0, 2.0)), ConfigError),
+    (lambda: State(quaternion=np.zeros(3)), ConfigError),
+    (lambda: State(velocity=np.zeros((2, 2))), ConfigError),
+    (lambda: State(angular_velocity=5.0), ConfigError),
+    (lambda: State(position=None), ConfigError),
+    (lambda: State(position=('a', 'b', 'c')), ValueError),
+    (lambda: State(position=[1j, 0.0, 0.0]), TypeError),
+    (lambda: State.from_array(np.zeros(10)), ConfigError),
+    (lambda: Reference(jerk=np.zeros(4)), ConfigError),
+    (lambda: Reference(snap=[[1.0, 2.0], [3.0]]), ValueError),
+    (lambda: Reference(yaw='north'), ValueError),
+    (lambda: Reference(yaw_rate=None), TypeError),
+    (lambda: Reference(yaw=np.zeros(2)), TypeError),
+    (lambda: Reference.from_array(np.zeros(12)), IndexError),
+    (lambda: AttitudeSetpoint(quaternion=np.zeros(5)), ConfigError),
+])
+def test_api_values_refuse_bad_input(make, error):
+    with pytest.raises(error):
+        make()
+
+
+def test_api_values_convert_and_copy_their_input():
+    """Any array-like of the right length is stored as a float64 copy of its own: changing the
+    caller's array afterwards changes nothing."""
+    p, q = np.array([1.0, 2.0, 3.0]), np.array([0.0, 0.0, 0.0, 1.0])
+    s = State(p, [0, 0, 1], q.reshape(2, 2), np.arange(3, dtype=np.float32).reshape(3, 1))
+    r = Reference.from_array(np.arange(20.0))
+    x = np.arange(17.0)
+    sx = State.from_array(x)
+    p[0] = q[3] = x[0] = 99.0
+    assert s.position.tolist() == [1.0, 2.0, 3.0] and s.quaternion.tolist() == [0, 0, 0, 1.0]
+    assert s.velocity.tolist() == [0.0, 0.0, 1.0] and s.angular_velocity.tolist() == [0, 1, 2]
+    assert sx.position.tolist() == [0.0, 1.0, 2.0] and sx.angular_velocity.tolist() == [10, 11, 12]
+    assert r.snap.tolist() == [12.0, 13.0, 14.0] and (r.yaw, r.yaw_rate, r.yaw_acc) == (15, 16, 17)
+    assert type(r.yaw) is float
+    for value in (s, sx, r):
+        for f in dataclasses.fields(value):
+            v = getattr(value, f.name)
+            assert type(v) is float or (v.dtype == np.float64 and v.ndim == 1), f.name
 
 
 def test_rates_must_divide():
