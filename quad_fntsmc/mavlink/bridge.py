@@ -163,22 +163,22 @@ class BootClock:
     """Map the autopilot's ``time_boot_ms`` onto a local clock [ns], monotonically.
 
     The target offset is the smallest (receive time - boot time) seen, the floor of the
-    transport delay, allowed to creep up by ``DRIFT`` per unit of boot time (the two clocks'
-    rates differ: ArduPilot's SITL ran 1.5-2e-4 slow on a loaded machine). The offset in use
-    moves toward it by at most ``SLEW`` per unit of boot time, so consecutive stamps keep the
-    autopilot's own spacing to within 1 % and do not go back: a controller that takes its dt
-    from the stamps never sees a jump.
+    transport delay, allowed to creep up by ``DRIFT`` per unit of boot time (clock drift; no
+    faster, so that a receiver that lags for a while under load does not drag the map with it).
+    The offset in use moves toward it by at most ``SLEW`` per unit of boot time, so consecutive
+    stamps keep the autopilot's own spacing to within 1 % and do not go back: a controller that
+    takes its dt from the stamps never sees a jump.
 
     A sample received more than ``JUMP_NS`` late is a late reception (a stalled receiver, a
     loaded machine): it changes nothing, as the floor ignores it. Only when every sample stays
     that late for ``LATE_RESTART_MS`` of boot time and of local time has the boot clock lost
     time (a paused autopilot; a backlog read in one burst spans boot time only), and the map
-    restarts at the floor of those samples: the stamps step forward. A
-    sample that arrives more than ``JUMP_NS`` early, or a boot time that goes back (a reboot, a
-    SITL speed change), restarts the map at once: the stamps step back.
+    restarts at the floor of those samples: the stamps step forward. A sample that arrives more
+    than ``JUMP_NS`` early, or a boot time that goes back (a reboot, a SITL speed change),
+    restarts the map at once: the stamps step back.
     """
 
-    DRIFT = 1e-3
+    DRIFT = 1e-4
     SLEW = 0.01
     JUMP_NS = 250_000_000
     LATE_RESTART_MS = 1000

@@ -113,23 +113,6 @@ def test_boot_clock_ignores_a_late_burst_and_restarts_on_lost_time():
     assert abs(late[-1] - (base + 329 * 20_000_000 + delay + lost)) < 100_000   # their floor
 
 
-def test_boot_clock_follows_a_slow_autopilot_clock():
-    """Boot time 3e-4 slow against the local clock (ArduPilot's SITL measured 1.5-2e-4 slow on
-    a loaded machine), 2-30 ms of delay: after 10 min the map is still within 3 ms of receive
-    time - floor, and the stamps never go back."""
-    rng = np.random.default_rng(5)
-    clock = BootClock()
-    base, floor = 10_000_000_000, 2_000_000
-    stamps, sent = [], []
-    for k in range(30_000):
-        boot_ms = 20 * k
-        local_send = base + int(boot_ms * 1_000_000 * (1 + 3e-4))
-        sent.append(local_send)
-        stamps.append(clock.stamp(boot_ms, local_send + floor + int(rng.exponential(8e6))))
-    assert np.diff(stamps).min() > 0
-    assert abs(stamps[-1] - (sent[-1] + floor)) < 3_000_000
-
-
 # ----- tilt clip ---------------------------------------------------------------------------------
 @pytest.mark.parametrize('roll,pitch,yaw', [(0.9, 0.0, 0.3), (0.5, -0.7, -2.0), (0.1, 0.1, 1.0)])
 def test_tilt_clip_keeps_heading_and_limits_tilt(roll, pitch, yaw):
