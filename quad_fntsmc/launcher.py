@@ -13,7 +13,8 @@ Each node runs as ``python -m quad_fntsmc.nodes.<module> --ros-args --params-fil
 - watches the graph in-process (rclpy, raw subscriptions, :mod:`quad_fntsmc.recording`) until
   ``--duration`` seconds of *sim* time (plant stamps / ``/clock``) have passed;
 - prints the figures of ``quad-fntsmc sim`` computed by the same function, optionally as one JSON
-  object, writes a rosbag2 (``--record``) and a plot (``--plot``).
+  object, and a plot (``--plot``); ``--record`` streams a rosbag2 to disk during the run (every
+  0.5 s: a killed launcher leaves a readable bag, :class:`quad_fntsmc.recording.BagStream`).
 
 Exit codes: 0 done, 1 a node died or the graph stalled, 2 bad arguments/config, 130 interrupted.
 """
@@ -416,6 +417,8 @@ class Monitor:
                 raw=True))
         self.executor = self._make_executor()
         self.executor.add_node(self.node)
+        self.bag = None
+        """A :class:`~quad_fntsmc.recording.BagStream` flushed while spinning (``--record``)."""
 
     def _make_executor(self):
         # the nodes' executor (rclpy's experimental EventsExecutor was seen spinning at 100 %
@@ -435,6 +438,8 @@ class Monitor:
             if left <= 0:
                 return
             self.executor.spin_once(timeout_sec=min(left, 0.05))
+            if self.bag is not None:
+                self.bag.flush()
 
     def close(self):
         """Destroy the node and shut the private context down."""
@@ -508,7 +513,8 @@ def build_parser():
                         '(real thrust) when it is not set')
     p.add_argument('--lockstep', action='store_true',
                    help='step the graph in lockstep on /clock (as fast as it can go)')
-    p.add_argument('--record', metavar='DIR', help='write a rosbag2 of the graph\'s topics')
+    p.add_argument('--record', metavar='DIR', help='write a rosbag2 of the graph\'s topics '
+                   '(during the run: a killed launcher loses at most the last second)')
     p.add_argument('--json', action='store_true', help='print one JSON object')
     p.add_argument('--plot', metavar='FILE.png', help='write a plot of the flight')
     p.add_argument('--quiet', action='store_true', help='do not echo the nodes\' output')
@@ -668,6 +674,11 @@ def _run(cfg, args, overrides_file):
     group = ProcessGroup(children, env=child_env(), echo=not args.quiet)
     monitor = Monitor(cfg, record=bool(args.record))
     capture = monitor.capture
+    bag = bag_file = None
+    if args.record:  # on disk from the start: a killed launcher leaves it readable
+        stamp = datetime.datetime.now().strftime('%Y%m%d_%H%M%S')
+        bag = monitor.bag = recording.BagStream(
+            recording.bag_path(args.record, cfg.scenario, stamp), capture, cfg.namespace)
     driver = (_MissionRun if cfg.backend == 'mavlink' else _SimRun)(cfg, args, group, monitor)
     failure = None
     code = EXIT_OK
@@ -703,6 +714,8 @@ def _run(cfg, args, overrides_file):
                 monitor.spin_for(0.05)
             finally:
                 monitor.close()
+                if bag is not None:
+                    bag_file = bag.close()
     if isinstance(failure, Child):
         print(f'--- last output of {failure.name} (pid {failure.pid}, '
               f'{describe_exit(failure.returncode)}) ---', file=sys.stderr)
@@ -755,11 +768,7 @@ def _run(cfg, args, overrides_file):
         result['error'] = failure
     elif code == EXIT_INTERRUPTED:
         result['error'] = 'interrupted'
-    result['bag'] = None
-    if args.record:
-        stamp = datetime.datetime.now().strftime('%Y%m%d_%H%M%S')
-        path = recording.bag_path(args.record, cfg.scenario, stamp)
-        result['bag'] = str(recording.write_bag(path, capture, cfg.namespace))
+    result['bag'] = None if bag_file is None else str(bag_file)
     if args.plot and log['t'].size > 1:
         title = f'{cfg.scenario or "launch"} - {cfg.controller} (node graph)'
         try:

@@ -7,11 +7,35 @@ computed by :func:`quad_fntsmc.core.sim.compute_metrics` on per-control-step arr
 ``ground_truth/odom`` stamps, so they mean the same as ``quad-fntsmc sim``'s.
 
 Topic names, types and stamps follow ``docs/interfaces.md``.
+
+**The** ``--record`` **bag survives the launcher's death** (:class:`BagStream`). It is a rosbag2,
+metadata version 8, sqlite3 storage, written by rosbags' own ``Writer`` while the run goes on
+(``ros2 bag info`` / ``play`` open it). Every ``FLUSH_PERIOD_S`` (0.5 s, from the monitor's spin
+loop) the bag catches up with the capture, so a SIGKILL (or an OOM kill, a segfault) loses at most
+the messages of the last 0.5 s plus one flush, and the bag on disk is readable by rosbags'
+``Reader`` at every instant: the bag has two storage files, ``NAME.db3`` and ``NAME.alt.db3``, and
+``metadata.yaml`` always lists exactly one of them, one that is not being written. The messages the
+*other* file lacks are written into it (in chunks during the period); a flush finishes that,
+commits, and then replaces ``metadata.yaml`` (a temporary file renamed over it) with rosbags' own
+metadata of that file; the next flush does the same with the first one. A normal end (also Ctrl-C,
+SIGTERM, a dead node) completes and closes ``NAME.db3`` with rosbags (the same topics, counts and
+stamps as a bag written at once by :func:`write_bag`; bag timestamps are the capture's: a header
+stamp, else the latest sim time) and deletes ``NAME.alt.db3``. Costs: every message is written
+twice, the disk holds two copies until the end; in a real-time flight on a 2-core machine a flush
+takes 50-100 ms of the monitor's thread (half of it rosbags' pure-Python YAML of ``metadata.yaml``)
+and the recording about a third of that thread. Not covered: a power loss or kernel crash (no
+fsync). A reader opened during the run sees a consistent file until the next flush only (then that
+file is written again): copy the bag, or read it after the run. Why not one file: rosbags reads
+sqlite3 with ``immutable=1`` (no journal recovery), so a kill inside a commit leaves pages it reads
+as a malformed database (6 kills of 40 with ~2 MB commits); and rosbags' MCAP reader needs the
+footer, which its MCAP writer writes only at close (a killed MCAP file does not open).
 """
 
+import functools
 import importlib
 import math
 import struct
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -159,7 +183,8 @@ def write_bag(path, capture, namespace):
     """Write every captured message to a rosbag2 (sqlite3, version 8) at ``path``; return path.
 
     Topics are the absolute names (``/uav1/ground_truth/odom``); the messages are the CDR bytes
-    as received, in time order per topic.
+    as received, in time order per topic. At once, at the end: the launcher streams its bag
+    with :class:`BagStream` instead (the same bag, readable while the run goes on).
     """
     from rosbags.rosbag2 import Writer
     store = typestore()
@@ -175,6 +200,162 @@ def write_bag(path, capture, namespace):
             for stamp, _wall, data in msgs:
                 writer.write(conn, stamp, data)
     return path
+
+
+FLUSH_PERIOD_S = 0.5
+"""Wall time between the starts of two flushes of a :class:`BagStream` [s]. A killed launcher
+loses what arrived after the start of the last completed flush: less than this plus a flush."""
+
+
+class BagStream:
+    """The ``--record`` bag at ``path``, written while the run goes on (module docstring).
+
+    Created with an empty bag on disk (a ``metadata.yaml`` from the start); :meth:`flush` is
+    called often from the thread that fills ``capture`` (cheap unless a period has passed);
+    :meth:`close` completes the bag and returns its path. Topics are the absolute names
+    (``/uav1/ground_truth/odom``); messages are the CDR bytes as received, with the capture's
+    bag timestamps, in arrival order per topic; a topic is in the bag once it has a message.
+    """
+
+    FILES = ('.db3', '.alt.db3')
+    """Suffixes of the two storage files after the bag's name (the first is rosbags' name)."""
+    CHUNK_BYTES = 256 * 1024
+    """A :meth:`flush` that is not due writes into the unlisted file once this much is pending
+    (the writing is spread over the period, in chunks; a due one finishes it and switches)."""
+
+    def __init__(self, path, capture, namespace, period_s=FLUSH_PERIOD_S):
+        from rosbags.rosbag2 import Writer
+        self.path = Path(path)
+        self.capture, self.namespace, self.period_s = capture, namespace, float(period_s)
+        self.flushes = 0
+        self.closed = False
+        self._store = typestore()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        # rosbags' Writer refuses an existing path: both are made before the directory
+        self._sides = [_Side(Writer(self.path, version=8), self.path / f'{self.path.name}{x}')
+                       for x in self.FILES]
+        self.path.mkdir(mode=0o755)
+        for side in self._sides:
+            side.open()
+        self._sides[0].checkpoint()
+        self._listed = 0  # the side metadata.yaml lists: never written until the other is
+        self._due = time.monotonic() + self.period_s
+
+    @property
+    def listed_file(self):
+        """The storage file ``metadata.yaml`` lists now."""
+        return self._sides[self._listed].file
+
+    def flush(self, force=False):
+        """Write the captured messages the unlisted file lacks into it once ``CHUNK_BYTES`` are
+        pending; when ``period_s`` has passed since the last switch began (or ``force``), write
+        them all, commit and make ``metadata.yaml`` list that file. Returns True when it
+        switched. Cheap when there is nothing to do: call it often."""
+        if self.closed:
+            return False
+        now = time.monotonic()
+        due = force or now >= self._due
+        side = 1 - self._listed
+        if due or self.capture.bytes - self._sides[side].bytes >= self.CHUNK_BYTES:
+            self._sides[side].catch_up(self.capture, self.namespace, self._store)
+        if not due:
+            return False
+        self._due = now + self.period_s
+        self._sides[side].checkpoint()
+        self._listed = side
+        self.flushes += 1
+        return True
+
+    def close(self):
+        """Complete and close ``NAME.db3`` (rosbags' ``Writer.close``: its metadata row and
+        ``metadata.yaml``), delete ``NAME.alt.db3``; returns the bag path. Idempotent."""
+        if self.closed:
+            return self.path
+        if self._listed == 0:  # the file completed last must not be the listed one
+            self.flush(force=True)
+        main, alt = self._sides
+        main.catch_up(self.capture, self.namespace, self._store)
+        main.writer.close()
+        self.closed = True
+        alt.writer.abort()
+        alt.file.unlink(missing_ok=True)
+        return self.path
+
+
+class _Side:
+    """One storage file of a :class:`BagStream`, with rosbags' ``Writer`` over it and how far
+    into each stream of the capture it has been written."""
+
+    def __init__(self, writer, file):
+        self.writer, self.file = writer, file
+        self.written = {}  # stream key -> messages written
+        self.bytes = 0  # capture.bytes when it last caught up
+        self.connections = {}  # stream key -> rosbags Connection
+
+    def open(self):
+        """What ``Writer.open`` does, with our file name."""
+        self.writer.storage = _storage_class()(self.file)
+
+    def catch_up(self, capture, namespace, store):
+        """Write the messages of ``capture`` this file does not have yet."""
+        self.bytes = capture.bytes
+        for key, stream in capture.streams.items():
+            msgs = capture.messages[key]
+            start, end = self.written.get(key, 0), len(msgs)
+            if start == end:
+                continue
+            conn = self.connections.get(key)
+            if conn is None:
+                conn = self.connections[key] = self.writer.add_connection(
+                    absolute_topic(namespace, stream.topic), stream.msgtype, typestore=store)
+            write = self.writer.write
+            for i in range(start, end):
+                stamp, _wall, data = msgs[i]
+                write(conn, stamp, data)
+            self.written[key] = end
+
+    def checkpoint(self):
+        """Commit, then replace ``metadata.yaml`` with this file's: rosbags' ``Writer.close``
+        writes it (from the writer's counts, atomically) while a stand-in storage only commits;
+        the real one stays open."""
+        storage = self.writer.storage
+        self.writer.storage = _CommitOnClose(storage)
+        try:
+            self.writer.close()
+        finally:
+            self.writer.storage = storage
+
+
+class _CommitOnClose:
+    """Stands in for a sqlite3 storage during ``Writer.close``: commits instead of closing."""
+
+    def __init__(self, storage):
+        self.path, self._storage = storage.path, storage
+
+    def close(self, _version, _metadata):
+        self._storage.conn.commit()
+
+
+@functools.lru_cache(maxsize=1)
+def _storage_class():
+    """rosbags' sqlite3 storage writer on a file named by the caller (rosbags names the file
+    after the bag directory, a :class:`BagStream` has two), no fsync and the rollback journal
+    in memory: only a file that ``metadata.yaml`` does not list is ever written, and what a
+    killed process wrote is in the page cache. (rosbags is imported here: an optional extra.)"""
+    import sqlite3
+
+    from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+
+    class Storage(Sqlite3Writer):
+        def __init__(self, path):  # Sqlite3Writer.__init__ with the file name given
+            self.path = Path(path)
+            self.conn = sqlite3.connect(f'file:{self.path}', uri=True)
+            self.conn.execute('PRAGMA journal_mode=MEMORY')
+            self.conn.execute('PRAGMA synchronous=OFF')
+            self.conn.executescript(self.SQLITE_SCHEMA)
+            self.cursor = self.conn.cursor()
+
+    return Storage
 
 
 def absolute_topic(namespace, topic):
