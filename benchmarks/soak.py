@@ -732,27 +732,6 @@ def plot(samples, nominal, path):
 
 
 # ---------------------------------------------------------------------------------------------
-class _Interrupt:
-    """SIGINT/SIGTERM: set a flag, never raise."""
-
-    def __init__(self):
-        self.signum = None
-        self._saved = {}
-
-    def __enter__(self):
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            self._saved[signum] = signal.signal(signum, self._handle)
-        return self
-
-    def _handle(self, signum, _frame):
-        self.signum = self.signum or signum
-
-    def __exit__(self, *exc):
-        for signum, handler in self._saved.items():
-            signal.signal(signum, handler)
-        return False
-
-
 def _start_graph(cfg, scratch, echo):
     launcher.warm_numba_cache(cfg)
     overrides = launcher.write_overrides(cfg, scratch)
@@ -821,7 +800,8 @@ def main(argv=None):
     pattern = Pattern(probe, args.figure8_s, args.hover_s, args.goal_every_s)
     exits = {}
     t_start = None
-    with _Interrupt() as interrupt, tempfile.TemporaryDirectory(prefix='soak_') as scratch:
+    with launcher._Interrupt() as interrupt, \
+            tempfile.TemporaryDirectory(prefix='soak_') as scratch:
         try:
             _log(f'starting the graph (namespace {cfg.namespace}, domain '
                  f'{os.environ["ROS_DOMAIN_ID"]}, controller {cfg.controller})')
