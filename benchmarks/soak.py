@@ -767,7 +767,7 @@ def build_parser():
     p.add_argument('--namespace', default='/soak', help='namespace of the graph')
     p.add_argument('--controller', help='controller of both loops (default: the params file)')
     p.add_argument('--params', metavar='FILE', help='params file (default: the package\'s)')
-    p.add_argument('--domain', type=int, help='ROS_DOMAIN_ID (default: 102 + pid % 100)')
+    p.add_argument('--domain', type=int, help='ROS_DOMAIN_ID (default: 102 + pid %% 100)')
     p.add_argument('--echo', action='store_true', help="the nodes' output on stderr")
     return p
 
