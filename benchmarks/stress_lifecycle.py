@@ -41,34 +41,6 @@ MODES = ('sigint', 'sigterm', 'peer', 'launcher')
 PEER = 'attitude_controller'
 
 
-def _children(pid):
-    """Node name -> pid of the launcher's node processes."""
-    out = {}
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / 'stat').read_text()
-            ppid = int(stat.split(')')[-1].split()[1])
-            cmd = (entry / 'cmdline').read_bytes().replace(b'\0', b' ').decode()
-        except (OSError, ValueError):
-            continue
-        if ppid != pid:
-            continue
-        for name, module in launcher.NODES:
-            if f'quad_fntsmc.nodes.{module}' in cmd:
-                out[name] = int(entry.name)
-    return out
-
-
-def _gone(pid):
-    try:
-        state = (Path('/proc') / str(pid) / 'stat').read_text().split(')')[-1].split()[0]
-    except OSError:
-        return True
-    return state in ('Z', 'X')
-
-
 def one_run(mode, domain, startup_s=90.0):
     """(clean, stop time [s], reason)."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -83,7 +55,7 @@ def one_run(mode, domain, startup_s=90.0):
     while time.monotonic() < deadline and proc.poll() is None and \
             not any('graph running' in x for x in lines):
         time.sleep(0.05)
-    children = _children(proc.pid)
+    children = launcher.node_processes(proc.pid)
     if not any('graph running' in x for x in lines) or len(children) != len(launcher.NODES):
         proc.kill()
         proc.wait()
@@ -98,7 +70,8 @@ def one_run(mode, domain, startup_s=90.0):
         os.kill(children[PEER], signal.SIGKILL)
     else:
         proc.kill()
-    while time.monotonic() - t0 < 30.0 and not all(_gone(p) for p in children.values()):
+    while time.monotonic() - t0 < 30.0 and not all(
+            map(launcher.process_gone, children.values())):
         time.sleep(0.01)
     stop_s = time.monotonic() - t0
     try:
@@ -108,7 +81,7 @@ def one_run(mode, domain, startup_s=90.0):
         code = proc.wait()
     reader.join(5)
     for pid in children.values():
-        if not _gone(pid):
+        if not launcher.process_gone(pid):
             os.kill(pid, signal.SIGKILL)
     text = '\n'.join(lines)
     reasons = []

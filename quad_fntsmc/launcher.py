@@ -183,6 +183,35 @@ class ProcessGroup:
             time.sleep(0.02)
 
 
+def process_gone(pid):
+    """True when process ``pid`` has exited (no such process, or a zombie: Linux ``/proc``)."""
+    try:
+        state = (Path('/proc') / str(pid) / 'stat').read_text().split(')')[-1].split()[0]
+    except OSError:
+        return True
+    return state in ('Z', 'X')
+
+
+def node_processes(parent_pid):
+    """{node name: pid} of the node processes whose parent is ``parent_pid`` (a launcher; a scan
+    of Linux ``/proc``)."""
+    out = {}
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / 'stat').read_text()
+            cmdline = (entry / 'cmdline').read_bytes().replace(b'\0', b' ').decode()
+        except (OSError, ValueError):
+            continue
+        if int(stat[stat.rindex(')') + 2:].split()[1]) != parent_pid:
+            continue
+        for name, module in NODES:
+            if f'quad_fntsmc.nodes.{module}' in cmdline:
+                out[name] = int(entry.name)
+    return out
+
+
 def describe_exit(returncode):
     """``'exit code 3'`` or ``'signal SIGKILL'`` for a Popen return code."""
     if returncode is None:

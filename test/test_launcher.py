@@ -441,42 +441,6 @@ class LauncherProcess:
         return '\n'.join(self.out)
 
 
-def _child_pids(pid):
-    """Pids whose parent is ``pid`` (scan of /proc)."""
-    out = []
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / 'stat').read_text()
-        except OSError:
-            continue
-        fields = stat[stat.rindex(')') + 2:].split()
-        if int(fields[1]) == pid:
-            out.append(int(entry.name))
-    return out
-
-
-def _cmdline(pid):
-    try:
-        return (Path('/proc') / str(pid) / 'cmdline').read_bytes().replace(b'\0', b' ').decode()
-    except OSError:
-        return ''
-
-
-def _gone(pid):
-    try:
-        state = (Path('/proc') / str(pid) / 'stat').read_text().split(')')[-1].split()[0]
-    except OSError:
-        return True
-    return state in ('Z', 'X')
-
-
-def _node_children(launcher_pid):
-    return {name: pid for pid in _child_pids(launcher_pid) for name, module in launcher.NODES
-            if f'quad_fntsmc.nodes.{module}' in _cmdline(pid)}
-
-
 @needs_nodes
 def test_lockstep_hover_json_record_and_plot(ros_env, tmp_path):
     bag = tmp_path / 'bag'
@@ -523,7 +487,7 @@ def test_a_dead_node_stops_the_graph(ros_env, tmp_path):
                           ros_env, tmp_path)
     try:
         assert run.wait_for('graph running', timeout=70), run.stderr()
-        children = _node_children(run.proc.pid)
+        children = launcher.node_processes(run.proc.pid)
         assert set(children) == set(NODE_NAMES), children
         os.kill(children['position_controller'], signal.SIGKILL)
         run.finish(timeout=30)
@@ -535,7 +499,7 @@ def test_a_dead_node_stops_the_graph(ros_env, tmp_path):
     assert "node 'position_controller' exited (signal SIGKILL)" in err
     assert '--- last output of position_controller' in err
     for name, pid in children.items():
-        assert _gone(pid), f'{name} (pid {pid}) still running'
+        assert launcher.process_gone(pid), f'{name} (pid {pid}) still running'
 
 
 @needs_nodes
@@ -544,7 +508,7 @@ def test_ctrl_c_stops_every_node(ros_env, tmp_path):
                           tmp_path)
     try:
         assert run.wait_for('graph running', timeout=70), run.stderr()
-        children = _node_children(run.proc.pid)
+        children = launcher.node_processes(run.proc.pid)
         assert set(children) == set(NODE_NAMES), children
         time.sleep(1.0)
         run.proc.send_signal(signal.SIGINT)
@@ -556,7 +520,7 @@ def test_ctrl_c_stops_every_node(ros_env, tmp_path):
     assert 'SIGINT: stopping the nodes' in run.stderr()
     assert 'rmse_position_m' in out  # figures of the part that ran
     for name, pid in children.items():
-        assert _gone(pid), f'{name} (pid {pid}) still running'
+        assert launcher.process_gone(pid), f'{name} (pid {pid}) still running'
     assert 'did not stop cleanly' not in run.stderr()
 
 
@@ -567,19 +531,20 @@ def test_killed_launcher_leaves_no_orphans(ros_env, tmp_path):
                           ros_env, tmp_path)
     try:
         assert run.wait_for('graph running', timeout=70), run.stderr()
-        children = _node_children(run.proc.pid)
+        children = launcher.node_processes(run.proc.pid)
         assert set(children) == set(NODE_NAMES), children
         run.proc.kill()
         run.finish(timeout=10)
         deadline = time.monotonic() + 15
-        while time.monotonic() < deadline and not all(_gone(p) for p in children.values()):
+        while time.monotonic() < deadline and not all(
+            map(launcher.process_gone, children.values())):
             time.sleep(0.1)
     finally:
         for pid in children.values() if 'children' in locals() else ():
-            if not _gone(pid):
+            if not launcher.process_gone(pid):
                 os.kill(pid, signal.SIGKILL)
     for name, pid in children.items():
-        assert _gone(pid), f'{name} (pid {pid}) outlived the killed launcher'
+        assert launcher.process_gone(pid), f'{name} (pid {pid}) outlived the killed launcher'
 
 
 def test_parser_accepts_the_documented_options():

@@ -172,31 +172,6 @@ def ros_env(ros_domain_id):
     return env
 
 
-def _node_children(pid):
-    """{node name: pid} of the launcher's node processes (a scan of /proc)."""
-    out = {}
-    for entry in Path('/proc').iterdir():
-        try:
-            stat = (entry / 'stat').read_text()
-            cmdline = (entry / 'cmdline').read_bytes().replace(b'\0', b' ').decode()
-        except (OSError, ValueError):
-            continue
-        if int(stat[stat.rindex(')') + 2:].split()[1]) != pid:
-            continue
-        for name, module in launcher.NODES:
-            if f'quad_fntsmc.nodes.{module}' in cmdline:
-                out[name] = int(entry.name)
-    return out
-
-
-def _gone(pid):
-    try:
-        state = (Path('/proc') / str(pid) / 'stat').read_text().split(')')[-1].split()[0]
-    except OSError:
-        return True
-    return state in ('Z', 'X')
-
-
 class _Listed:
     """What the bag's ``metadata.yaml`` says now: when it was written (``mtime_ns``: the end of
     the last flush), the storage file it lists and its ground-truth count. It is replaced by a
@@ -277,7 +252,7 @@ def test_sigkilled_launcher_leaves_a_readable_bag(ros_env, tmp_path):
             assert proc.poll() is None, ''.join(lines[-40:])
             assert time.monotonic() < deadline, 'no flight in the bag: ' + ''.join(lines[-40:])
             time.sleep(0.1)
-        children = _node_children(proc.pid)
+        children = launcher.node_processes(proc.pid)
         assert set(children) == {name for name, _m in launcher.NODES}, children
         flying_since, deadline = time.monotonic(), time.monotonic() + 240
         while True:
@@ -299,19 +274,20 @@ def test_sigkilled_launcher_leaves_a_readable_bag(ros_env, tmp_path):
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
         deadline = time.monotonic() + 15  # PR_SET_PDEATHSIG takes the nodes with it
-        while time.monotonic() < deadline and not all(_gone(p) for p in children.values()):
+        while time.monotonic() < deadline and not all(
+            map(launcher.process_gone, children.values())):
             time.sleep(0.1)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
         for pid in children.values():
-            if not _gone(pid):
+            if not launcher.process_gone(pid):
                 os.kill(pid, signal.SIGKILL)
         reader.join(timeout=5)
     assert proc.returncode == -signal.SIGKILL
     for name, pid in children.items():
-        assert _gone(pid), f'{name} (pid {pid}) outlived the killed launcher'
+        assert launcher.process_gone(pid), f'{name} (pid {pid}) outlived the killed launcher'
 
     got = _bag_contents(bag)  # opens with rosbags, every message decodes, counts match
     gt = got['/ground_truth/odom']

@@ -16,7 +16,6 @@ Default gains come from ``config/gains_<family>.yaml``; ``gains=`` overrides any
 """
 
 import math
-from math import isfinite as _isfinite
 
 import numba
 import numpy as np
@@ -436,30 +435,8 @@ class CascadeController:
             return self._update_halves(t, state, ref, adapt, due)
         pos, att = self.position, self.attitude
         a = 1.0 if adapt else 0.0
-        # each half's _dt(t), inlined (the position half's only when it runs)
-        tf = float(t)
-        finite = _isfinite(tf)
-        if due:
-            tp = pos._t_prev
-            if tp is None or not finite:
-                dt_p = pos.dt_nominal
-            else:
-                dt_p = tf - tp
-                dt_p = DT_MIN if DT_MIN > dt_p else dt_p       # = min(max(., DT_MIN), DT_MAX)
-                dt_p = DT_MAX if DT_MAX < dt_p else dt_p
-            if finite:
-                pos._t_prev = tf
-        else:
-            dt_p = 0.0
-        tp = att._t_prev
-        if tp is None or not finite:
-            dt_a = att.dt_nominal
-        else:
-            dt_a = tf - tp
-            dt_a = DT_MIN if DT_MIN > dt_a else dt_a
-            dt_a = DT_MAX if DT_MAX < dt_a else dt_a
-        if finite:
-            att._t_prev = tf
+        dt_p = pos._dt(t) if due else 0.0      # the position half's clock only when it runs
+        dt_a = att._dt(t)
         cascade_step(pos.kind, due, dt_p, dt_a, a, state.position, state.velocity,
                      state.quaternion, state.angular_velocity, ref.position, ref.velocity,
                      ref.acceleration, ref.jerk, ref.snap, ref.yaw, ref.yaw_rate, ref.yaw_acc,
