@@ -1,6 +1,7 @@
 """Start and stop the node graph many times; count the clean shutdowns (issue 10). Not in CI.
 
     python benchmarks/stress_lifecycle.py [--runs 50] [--modes sigint,sigterm,peer,launcher]
+                                          [--load N] [--dump]
 
 Each run starts ``python -m quad_fntsmc.launcher --scenario hover --duration 600`` (real time,
 its own ``ROS_DOMAIN_ID``, discovery on localhost), waits for "graph running", and stops it one
@@ -23,6 +24,7 @@ Measured on the 2-core machine, ``--runs 20`` (4 min 44 s): 20 of 20 clean; slow
 import argparse
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -38,15 +40,35 @@ from quad_fntsmc import launcher  # noqa: E402
 STOP_S = 2.0
 """Every node must be gone this long after the stop [s]."""
 MODES = ('sigint', 'sigterm', 'peer', 'launcher')
+_LIVE = []
+"""Launchers of the run in progress (killed, with their nodes, if this script is stopped)."""
 PEER = 'attitude_controller'
 
 
-def one_run(mode, domain, startup_s=90.0):
+def dump_stacks(children):
+    """Print the native and Python stacks of every node in ``children`` ({name: pid}) that still
+    runs (py-spy, when installed)."""
+    spy = shutil.which('py-spy') or str(Path(sys.executable).with_name('py-spy'))
+    for name, pid in children.items():
+        if launcher.process_gone(pid):
+            continue
+        if not Path(spy).exists():
+            print(f'  {name} (pid {pid}) still runs; install py-spy for its stacks', flush=True)
+            continue
+        out = subprocess.run([spy, 'dump', '--native', '--pid', str(pid)], capture_output=True,
+                             text=True, timeout=60)
+        print(f'--- {name} (pid {pid}) still runs {STOP_S:g} s after the stop ---\n'
+              f'{out.stdout}{out.stderr}---', flush=True)
+
+
+def one_run(mode, domain, startup_s=90.0, dump=False):
     """(clean, stop time [s], reason)."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    # the launcher's grace outlasts our STOP_S, so a node that hangs is still there to be dumped
     proc = subprocess.Popen([sys.executable, '-m', 'quad_fntsmc.launcher', '--scenario', 'hover',
-                             '--duration', '600', '--quiet'], env=env, cwd=REPO,
+                             '--duration', '600', '--quiet', '--grace', '20'], env=env, cwd=REPO,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _LIVE[:] = [proc]
     lines = []
     reader = threading.Thread(target=lambda: [lines.append(x.rstrip()) for x in proc.stderr],
                               daemon=True)
@@ -70,8 +92,12 @@ def one_run(mode, domain, startup_s=90.0):
         os.kill(children[PEER], signal.SIGKILL)
     else:
         proc.kill()
+    dumped = not dump
     while time.monotonic() - t0 < 30.0 and not all(
             map(launcher.process_gone, children.values())):
+        if not dumped and time.monotonic() - t0 > STOP_S:
+            dump_stacks(children)
+            dumped = True
         time.sleep(0.01)
     stop_s = time.monotonic() - t0
     try:
@@ -94,6 +120,9 @@ def one_run(mode, domain, startup_s=90.0):
     unclean = re.findall(r"node '(\w+)' did not stop cleanly", text)
     if mode != 'launcher' and unclean:
         reasons.append(f'did not stop cleanly: {unclean}')
+    if reasons and dump:
+        print('--- the launcher\'s last output ---\n' + '\n'.join(lines[-40:]) + '\n---',
+              flush=True)
     return not reasons, stop_s, '; '.join(reasons)
 
 
@@ -101,14 +130,34 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('--runs', type=int, default=50)
     p.add_argument('--modes', default=','.join(MODES))
+    p.add_argument('--load', type=int, default=0, metavar='N',
+                   help='N busy-loop processes beside the graph (CI-like CPU load)')
+    p.add_argument('--dump', action='store_true',
+                   help='print the stacks (py-spy) of a node still running 2 s after the stop, '
+                   'and the launcher\'s last output after an unclean run')
     a = p.parse_args(argv)
+    hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(a.load)]
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    try:
+        return _runs(a)
+    finally:
+        for proc in _LIVE:
+            if proc.poll() is None:
+                proc.kill()     # its nodes follow (PR_SET_PDEATHSIG)
+                proc.wait()
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+
+
+def _runs(a):
     modes = a.modes.split(',')
     base = 100 + os.getpid() % 60
     stats = {m: [0, 0, 0.0] for m in modes}
     bad = []
     for i in range(a.runs):
         mode = modes[i % len(modes)]
-        clean, stop_s, why = one_run(mode, base + i % 60)
+        clean, stop_s, why = one_run(mode, base + i % 60, dump=a.dump)
         s = stats[mode]
         s[0] += 1
         s[1] += int(clean)

@@ -28,3 +28,37 @@ def lock_domain_id(lock_dir=None, start=None):
         return domain, handle
     msg = f'no free ROS domain id in {DOMAINS.start}..{DOMAINS.stop - 1}'
     raise RuntimeError(msg)
+
+
+DDS_PROFILES = {'': 'fastdds_udp.xml', 'SUBNET': 'fastdds_udp.xml',
+                'LOCALHOST': 'fastdds_udp_localhost.xml'}
+"""Fast DDS profile of the graph (``config/``) per ``ROS_AUTOMATIC_DISCOVERY_RANGE``: UDP only,
+no shared-memory transport; on the loopback interface alone for LOCALHOST."""
+PROFILES_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+"""Fast DDS 2.x (Jazzy) reads the first, 3.x the second."""
+RANGE_VAR = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+
+
+def dds_env(env):
+    """Point ``env`` (a mapping, e.g. ``os.environ`` before ``rclpy.init``) at the graph's Fast
+    DDS profile (:data:`DDS_PROFILES`) and return it; left as it is when it already names a
+    profiles file, or asks for a discovery range other than LOCALHOST / SUBNET / unset.
+
+    Why: Fast DDS 2.14's shared-memory transport blocks a publish to a peer that was SIGKILLed,
+    and a node's teardown, on that peer's port until its watchdog notices: 1 s, seen up to 5 s,
+    with the GIL held, so the node neither runs its loop nor reacts to SIGINT meanwhile (py-spy:
+    ``SharedMemTransport::push_discard``). Over UDP the same stops take 0.1-0.3 s, and the round
+    trip costs the same here (``benchmarks/bench_rclpy_floor.py``). For LOCALHOST, rmw_fastrtps
+    sets its own transports, shared memory among them, whatever the profile says; so the
+    variable is dropped and the profile keeps UDP to the loopback interface instead (the same
+    reach: nothing off this machine; peers that keep the variable still match).
+    """
+    wanted = env.get(RANGE_VAR, '').upper()
+    if any(env.get(name) for name in PROFILES_VARS) or wanted not in DDS_PROFILES:
+        return env
+    from quad_fntsmc.core.config import find_config_file
+    path = str(find_config_file(DDS_PROFILES[wanted]).resolve())
+    for name in PROFILES_VARS:
+        env[name] = path
+    env.pop(RANGE_VAR, None)
+    return env

@@ -183,6 +183,14 @@ class ProcessGroup:
             time.sleep(0.02)
 
 
+def _print_tail(child):
+    print(f'--- last output of {child.name} (pid {child.pid}, '
+          f'{describe_exit(child.returncode)}) ---', file=sys.stderr)
+    for line in child.tail:
+        print(f'  {line}', file=sys.stderr)
+    print('---', file=sys.stderr, flush=True)
+
+
 def process_gone(pid):
     """True when process ``pid`` has exited (no such process, or a zombie: Linux ``/proc``)."""
     try:
@@ -428,6 +436,8 @@ class Monitor:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
         from quad_fntsmc import recording
+        from quad_fntsmc.domain import dds_env
+        dds_env(os.environ)     # the nodes' transport (UDP, no shared memory), before init
         self.context = rclpy.Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('launch_monitor', namespace=cfg.namespace,
@@ -746,14 +756,11 @@ def _run(cfg, args, overrides_file):
                 if bag is not None:
                     bag_file = bag.close()
     if isinstance(failure, Child):
-        print(f'--- last output of {failure.name} (pid {failure.pid}, '
-              f'{describe_exit(failure.returncode)}) ---', file=sys.stderr)
-        for line in failure.tail:
-            print(f'  {line}', file=sys.stderr)
-        print('---', file=sys.stderr, flush=True)
+        _print_tail(failure)
     unclean = [c for c in children if c is not failure and not stopped_cleanly(c.returncode)]
     for child in unclean:
         _log(f'node {child.name!r} did not stop cleanly ({describe_exit(child.returncode)})')
+        _print_tail(child)      # a node stuck at its stop printed its threads' stacks last
         if code == EXIT_OK:
             code = EXIT_FAILED
 

@@ -490,10 +490,18 @@ def test_a_dead_node_stops_the_graph(ros_env, tmp_path):
         children = launcher.node_processes(run.proc.pid)
         assert set(children) == set(NODE_NAMES), children
         os.kill(children['position_controller'], signal.SIGKILL)
+        killed = time.monotonic()
+        while time.monotonic() - killed < 30 and not all(
+                map(launcher.process_gone, children.values())):
+            time.sleep(0.01)
+        stopped_s = time.monotonic() - killed
         run.finish(timeout=30)
     finally:
         if run.proc.poll() is None:
             run.proc.kill()
+    # over Fast DDS shared memory, a publish to the killed peer or the teardown blocked the others
+    # on its port for 1-5 s (quad_fntsmc.domain.dds_env); over UDP they stop in 0.1-0.3 s
+    assert stopped_s < 1.5, f'the other nodes took {stopped_s:.2f} s to stop'
     assert run.proc.returncode == launcher.EXIT_FAILED, run.stderr()
     err = run.stderr()
     assert "node 'position_controller' exited (signal SIGKILL)" in err

@@ -1,6 +1,8 @@
 """Pieces the nodes share: the common parameters, the Jazzy main() idiom, the executor choice,
 input decoding with counters, a controller's side streams, the lockstep answer cache."""
 
+import atexit
+import faulthandler
 import os
 import signal
 import sys
@@ -15,6 +17,7 @@ from rclpy.task import Future
 from std_msgs.msg import Float64
 
 from quad_fntsmc.core.scenarios import SCENARIO_NAMES, get_scenario
+from quad_fntsmc.domain import dds_env
 from quad_fntsmc.errors import ConfigError, LinkError
 from quad_fntsmc.nodes import conversions as C, qos
 from quad_fntsmc.nodes.cdr import CdrError
@@ -181,53 +184,90 @@ def make_executor(context=None, version=None):
 
 
 SHUTDOWN_GRACE_S = 3.0
-"""After the context shuts down (Ctrl-C, SIGTERM, ``rclpy.shutdown``), the process exits within
-this wall time even if a teardown step hangs (seen once in CI: a node that had to be SIGKILLed)."""
+"""From the first SIGINT or SIGTERM (or a programmatic ``rclpy.shutdown``), a node process that
+has not ended within this wall time prints every thread's stack and exits 1 (faulthandler's
+watchdog, a C thread). Arming it takes the GIL for a moment: a thread stuck while holding the GIL
+is left to the launcher's SIGKILL."""
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-def _exit_after_shutdown(name):
-    def arm():
-        def force():
-            print(f'[{name}] teardown did not finish {SHUTDOWN_GRACE_S:g} s after shutdown: '
-                  'exiting', file=sys.stderr, flush=True)
-            os._exit(0)
-        timer = threading.Timer(SHUTDOWN_GRACE_S, force)
-        timer.daemon = True
-        timer.start()
-    return arm
+def _arm_shutdown_watchdog():
+    faulthandler.dump_traceback_later(SHUTDOWN_GRACE_S, exit=True)
 
 
-def _sigint_without_keyboard_interrupt():
-    """Once rclpy is up, SIGINT only shuts the context down (rclpy's own handler does that).
+def _stop_signals_without_keyboard_interrupt():
+    """Once rclpy is up, SIGINT and SIGTERM only shut the context down (rclpy's C handler does
+    that, from a thread of its own, and chains to the handler it found at init).
 
     Python's default handler would also raise KeyboardInterrupt at whatever bytecode runs next in
     the main thread. Inside a ctypes callback (numba compiling kernels through llvmlite, seen in
     CI on a cold cache) that exception is printed as 'Exception ignored' with a traceback and
-    lost. rclpy chains to the Python handler it finds at init, so this one is installed first and
-    raises only until rclpy has been initialised (call the returned function then).
+    lost. So the handlers installed here raise only until rclpy has been initialised (call the
+    returned function then). Being Python handlers, they also make the interpreter write each
+    signal to the wakeup fd, at delivery, whatever the main thread is doing: a thread reading it
+    arms the shutdown watchdog. rclpy's own handler never calls the context's ``on_shutdown``
+    callbacks, and the main thread may be the one that is stuck.
     """
     ros_has_it = threading.Event()
 
     def handler(signum, frame):
         if not ros_has_it.is_set():
             raise KeyboardInterrupt
-    signal.signal(signal.SIGINT, handler)
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, handler)
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)
+    signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+
+    def watch():
+        while not any(b in STOP_SIGNALS for b in os.read(read_fd, 64)):
+            pass
+        _arm_shutdown_watchdog()
+    threading.Thread(target=watch, name='stop-signal-watch', daemon=True).start()
     return ros_has_it.set
 
 
+def _end_process(code, context):
+    """End a node's process with ``code`` once its node and executor are torn down.
+
+    The exit handlers run and the output is flushed; the ROS context is destroyed (its DDS
+    participant leaves the graph at once); the interpreter's own finalization is skipped. That
+    finalization is a full garbage collection of everything numba, llvmlite, scipy and rclpy
+    loaded, freeing rclpy's handles in whatever order it finds them: 0.8 s of a node's stop on the
+    quiet machine and over 2 s under load (py-spy: ``gc_collect_main`` 2 s after the signal,
+    ``benchmarks/stress_lifecycle.py --dump``), with nothing left in it to do.
+    """
+    atexit._run_exitfuncs()
+    if context is not None:
+        context.destroy()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 def run(node_cls, args=None):
-    """Jazzy main(): init, spin, clean shutdown; a ConfigError exits 1 with its message."""
-    handed_over = (_sigint_without_keyboard_interrupt()
-                   if threading.current_thread() is threading.main_thread() else None)
-    rclpy.init(args=args)
-    if handed_over is not None:
-        handed_over()
-    rclpy.get_default_context().on_shutdown(_exit_after_shutdown(node_cls.__name__))
-    node = None
+    """Jazzy main(): init, spin, clean shutdown; returns the exit code, 1 with its message on a
+    ConfigError. Called from a process's main thread (a node's ``main``), it ends the process
+    with that code itself (:func:`_end_process`). Fast DDS runs on our UDP-only profile unless
+    the environment names a profiles file (:func:`quad_fntsmc.domain.dds_env`)."""
+    process_main = threading.current_thread() is threading.main_thread()
+    node = executor = context = None
     code = 0
     try:
+        handed_over = _stop_signals_without_keyboard_interrupt() if process_main else None
+        dds_env(os.environ)     # UDP, no shared memory (quad_fntsmc.domain.dds_env says why)
+        rclpy.init(args=args)
+        context = rclpy.get_default_context()
+        if handed_over is not None:
+            handed_over()
+        context.on_shutdown(_arm_shutdown_watchdog)
         node = node_cls()
-        rclpy.spin(node, executor=make_executor())
+        executor = make_executor()
+        rclpy.spin(node, executor=executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as exc:
@@ -247,5 +287,9 @@ def run(node_cls, args=None):
     finally:
         if node is not None:
             node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
         rclpy.try_shutdown()
+    if process_main:
+        _end_process(code, context)
     return code

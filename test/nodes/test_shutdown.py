@@ -1,5 +1,6 @@
-"""A node's main() on SIGINT: exit 0, promptly, without a traceback, also when the signal lands
-while Python code runs inside a C callback (as numba's compiler calls back through llvmlite)."""
+"""A node's main() on SIGINT or SIGTERM: exit 0, promptly, without a traceback, also when the
+signal lands while Python code runs inside a C callback (as numba's compiler calls back through
+llvmlite); a node stuck in C at its stop prints where and exits 1."""
 
 import signal
 import subprocess
@@ -63,3 +64,95 @@ def test_sigint_inside_a_c_callback_exits_cleanly(ros_env, tmp_path):
     assert 'Traceback' not in text and 'KeyboardInterrupt' not in text, text
     # the callback in progress finishes (~1 s of comparisons), then spin sees the shut-down context
     assert took < 2.0, f'{took:.2f} s to exit:\n{text}'
+
+
+QUIET = r"""
+import sys
+from rclpy.node import Node
+from quad_fntsmc.nodes.common import run
+
+
+class Quiet(Node):
+    def __init__(self):
+        super().__init__('quiet')
+        self.create_timer(0.01, lambda: None)
+        print('spinning', flush=True)
+
+
+sys.exit(run(Quiet))
+"""
+
+STUCK = r"""
+import ctypes, sys
+from rclpy.node import Node
+from quad_fntsmc.nodes.common import run
+
+libc = ctypes.CDLL(None)                        # releases the GIL, as rclpy's blocking calls do
+mutex = ctypes.create_string_buffer(64)         # zeroed: PTHREAD_MUTEX_INITIALIZER (glibc)
+
+
+class Stuck(Node):
+    def __init__(self):
+        super().__init__('stuck')
+        self.create_timer(0.01, self.stuck_in_c)
+
+    def stuck_in_c(self):
+        print('stuck', flush=True)
+        libc.pthread_mutex_lock(mutex)
+        libc.pthread_mutex_lock(mutex)      # a deadlock in C that no signal interrupts
+
+
+sys.exit(run(Stuck))
+"""
+
+
+def _start(code, ros_env, log, ready):
+    with log.open('w') as out:
+        proc = subprocess.Popen([sys.executable, '-c', code], env=ros_env, stdout=out,
+                                stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 20.0
+    while ready not in log.read_text():
+        assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
+        time.sleep(0.02)
+    time.sleep(0.3)
+    return proc
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_a_node_ends_at_once_on_either_signal(ros_env, tmp_path, signum):
+    """Teardown and exit take well under a second: the interpreter's final garbage collection
+    (0.8 s quiet, over 2 s under load) is skipped, as are its rclpy handle destructors."""
+    log = tmp_path / 'quiet.log'
+    proc = _start(QUIET, ros_env, log, 'spinning')
+    try:
+        sent = time.monotonic()
+        proc.send_signal(signum)
+        rc = proc.wait(timeout=10.0)
+        took = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert rc == 0, log.read_text()
+    assert took < 0.5, f'{took:.2f} s to exit'
+
+
+def test_a_node_stuck_in_c_prints_where_and_exits(ros_env, tmp_path):
+    """The shutdown watchdog is armed from the signal's delivery, not by the stuck main thread:
+    exit 1 about SHUTDOWN_GRACE_S after SIGINT, the stuck callback named in the stacks."""
+    from quad_fntsmc.nodes.common import SHUTDOWN_GRACE_S
+    log = tmp_path / 'stuck.log'
+    proc = _start(STUCK, ros_env, log, 'stuck')
+    try:
+        sent = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(timeout=SHUTDOWN_GRACE_S + 10.0)
+        took = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = log.read_text()
+    assert rc == 1, text
+    assert SHUTDOWN_GRACE_S - 0.1 < took < SHUTDOWN_GRACE_S + 1.5, f'{took:.2f} s'
+    assert 'Timeout' in text and 'in stuck_in_c' in text, text
