@@ -110,7 +110,7 @@ class AttitudeControllerNode(ControllerNode):
     # ----- inputs ----------------------------------------------------------------------------
     def _on_odom(self, buf):
         stamp, state = decode_input(self, C.state_from_odometry_cdr, buf)
-        if state is None:
+        if state is None or not self._new_odom(stamp):
             return
         self.state = state
         self.odom_wd.feed(self.clock.now())

@@ -87,7 +87,8 @@ class ControllerNode(Node):
         self.input_wd = Watchdog(self._input_timeout_s())
         self.mode = ModeLog(self, self.MODES.NOMINAL)
         self.state = None
-        self.dropped = self.malformed = self.invalid = 0
+        self.dropped = self.malformed = self.invalid = self.stale = 0
+        self.odom_stamp_ns = None
         self.rate = RateMeter()
         self.odoms, self.inputs, self.done = {}, {}, {}
         self.pub = self.create_publisher(*self.OUTPUT, qos.stream_publisher())
@@ -124,6 +125,24 @@ class ControllerNode(Node):
         stood = max((k for k in self.inputs if k <= stamp_ns), default=None)
         for k in [k for k in self.inputs if stood is not None and k < stood]:
             del self.inputs[k]
+
+    def _new_odom(self, stamp):
+        """Real time: False for a (decoded, valid) odometry stamped as the previous one, counted
+        in ``stale``: a repeated sample (a source or bridge stuck on its last one, a source that
+        does not stamp) is no new odometry, so it neither updates the state, nor feeds the
+        watchdog, nor runs the loop, and when nothing else comes the odometry failsafe takes over
+        after ``odom_timeout_s`` (as the MAVLink bridge drops a repeated sample of the autopilot).
+        Before, such a stream kept the watchdog fed while the loop triggered on odometry never
+        ran (its rate limit saw no time pass) nor its timer (odometry fresh): no output at all,
+        state NOMINAL. An earlier stamp is a new sample (a source that restarted). Lockstep:
+        always True (a re-sent step is answered from the cache)."""
+        if self.lockstep:
+            return True
+        if stamp == self.odom_stamp_ns:
+            self.stale += 1
+            return False
+        self.odom_stamp_ns = stamp
+        return True
 
     def _declare_extra(self):
         """Hook: node-specific parameters (declared before the unknown-override check)."""
@@ -175,7 +194,7 @@ class ControllerNode(Node):
                   'odom_age_s': self.odom_wd.age(now),
                   f'{self.input_name}_age_s': self.input_wd.age(now),
                   'dropped_nonfinite': self.dropped, 'dropped_malformed': self.malformed,
-                  'invalid_outputs': self.invalid,
+                  'dropped_stale': self.stale, 'invalid_outputs': self.invalid,
                   'updates': self.rate.total, 'clock_stalled': self.clock.stalled,
                   'schedule_ratio': self.ctrl.schedule['ratio']}
         self.diag_pub.publish(D.diagnostic_array(self, self._level(mode), mode.value, values))

@@ -2,10 +2,11 @@
 
 World ``odom`` is ENU, body ``base_link`` is FLU, quaternions (x, y, z, w) body -> world, SI units.
 The high-rate streams are handled in serialized form (:mod:`quad_fntsmc.nodes.cdr`): every
-``*_from_cdr`` returns ``(stamp ns, value)`` with value ``None`` when a field is NaN/inf (the
-caller drops and counts it) and raises :class:`~quad_fntsmc.nodes.cdr.CdrError` for a malformed
-payload; every ``*_cdr`` builder is only called with finite values (the nodes guard before
-publishing) and returns the bytes to publish.
+``*_from_cdr`` returns ``(stamp ns, value)`` with value ``None`` when a field is NaN/inf or
+beyond :data:`MAX_ABS` (the caller drops and counts it) and raises
+:class:`~quad_fntsmc.nodes.cdr.CdrError` for a malformed payload; every ``*_cdr`` builder is
+only called with finite values (the nodes guard before publishing) and returns the bytes to
+publish.
 """
 
 import math
@@ -19,6 +20,15 @@ from quad_fntsmc.nodes import cdr
 WORLD_FRAME = 'odom'
 BODY_FRAME = 'base_link'
 JERK_SNAP_JOINT = 'jerk_snap'
+MAX_ABS = 1e9
+"""Largest magnitude an inbound field may have (SI units). No quantity of the graph's streams
+comes near it (positions of an Earth-sized frame are 1e7 m; velocities, accelerations, jerk,
+snap, rates, thrust and torque are orders of magnitude below), so a larger value is garbage (a
+corrupted message, a unit or type mix-up) and is dropped as a NaN is. It also keeps the core's
+arithmetic away from overflow: an odometry velocity of 1e308, finite, made the position half's
+internal terms inf and left NaN in its memory (its rate feed-forward filter), so every later
+output was invalid; a quaternion of components past ~1e154 overflowed its norm and reached the
+core as (0, 0, 0, 0)."""
 
 
 # ----- time ------------------------------------------------------------------------------------
@@ -132,17 +142,26 @@ class OdometryWriter:
 
 
 def _all_finite(values):
-    """Finite floats (as :func:`finite`, one sum)."""
-    return math.isfinite(sum(values))
+    """Finite floats within +-MAX_ABS (a tuple of floats: one sum, one max, one min; a NaN fails
+    the sum, which max and min may pass over)."""
+    return math.isfinite(sum(values)) and max(values) <= MAX_ABS and min(values) >= -MAX_ABS
+
+
+def within(*arrays):
+    """:func:`finite`, and every value within +-MAX_ABS (an inbound message's fields)."""
+    return finite(*arrays) and all(
+        float(np.max(np.abs(np.asarray(a, dtype=np.float64)), initial=0.0)) <= MAX_ABS
+        for a in arrays)
 
 
 def state_from_odometry_cdr(buf):
     """(stamp ns, core State with velocity rotated into world ENU); State None if a field is
-    NaN/inf or the quaternion is zero."""
+    NaN/inf or beyond +-MAX_ABS, or the quaternion is zero."""
     stamp, _frame, _child, pose, twist = cdr.decode_odometry(buf)
     px, py, pz, qx, qy, qz, qw = pose
     bx, by, bz, wx, wy, wz = twist
-    if not math.isfinite(px + py + pz + qx + qy + qz + qw + bx + by + bz + wx + wy + wz):
+    if not math.isfinite(px + py + pz + qx + qy + qz + qw + bx + by + bz + wx + wy + wz) or \
+            max(max(pose), max(twist)) > MAX_ABS or min(min(pose), min(twist)) < -MAX_ABS:
         return stamp, None
     norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
     if norm < 1e-9:
@@ -177,7 +196,8 @@ def reference_cdr(ref, stamp_ns, hold_ns=0):
 
 def reference_from_cdr(buf):
     """(stamp ns, core Reference) from the first point (jerk/snap from joint ``jerk_snap`` if
-    present); Reference None if malformed (no point/transform), non-finite or q is zero."""
+    present); Reference None if malformed (no point/transform), non-finite, beyond +-MAX_ABS or
+    q is zero."""
     stamp, held = reference_held_from_cdr(buf)
     return stamp, None if held is None else held[0]
 
@@ -222,8 +242,8 @@ def setpoint_cdr(sp, stamp_ns, hold_ns=0):
 
 
 def setpoint_from_cdr(buf):
-    """(stamp ns, (core AttitudeSetpoint, hold ns)); value None if malformed, non-finite or
-    negative thrust."""
+    """(stamp ns, (core AttitudeSetpoint, hold ns)); value None if malformed, non-finite, beyond
+    +-MAX_ABS, negative thrust or a zero quaternion."""
     stamp, _frame, _names, point = cdr.decode_multidof(buf)
     if point is None or not point[0]:
         return stamp, None
@@ -250,7 +270,8 @@ def wrench_cdr(thrust, torque, stamp_ns):
 
 
 def wrench_from_cdr(buf):
-    """(stamp ns, (thrust [N], torque (3,) [N m])); value None if non-finite."""
+    """(stamp ns, (thrust [N], torque (3,) [N m])); value None if non-finite or beyond
+    +-MAX_ABS."""
     stamp, _frame, w = cdr.decode_wrench_stamped(buf)
     if not _all_finite(w):
         return stamp, None

@@ -84,7 +84,7 @@ class PositionControllerNode(ControllerNode):
         if self._skip(buf, self.odom_wd):
             return
         stamp, state = decode_input(self, C.state_from_odometry_cdr, buf)
-        if state is None:
+        if state is None or not self._new_odom(stamp):
             return
         self.state, self.state_ns = state, stamp
         self.yaw = C.quaternion_yaw(state.quaternion)
@@ -131,10 +131,14 @@ class PositionControllerNode(ControllerNode):
         """Real time: the latest reference carried to ``t_ns`` along its derivatives (at most
         its hold, one reference period, either way): the reference and the odometry come from
         two clocks, and the latest sample's age would otherwise wander through a period and
-        jump back, a jitter of speed x period in the position the loop sees."""
+        jump back, a jitter of speed x period in the position the loop sees. Never further than
+        ``reference_timeout_s``: a reference stamped far in the past or the future with a long
+        ``time_from_start`` was carried by the whole difference (1000 s at 0.2 m/s: 200 m, the
+        loop at its tilt limit), although a reference that old is stale by definition."""
         if self.ref is None:
             return None
-        dt_ns = min(max(t_ns - self.ref_ns, -self.ref_hold_ns), self.ref_hold_ns)
+        reach = min(self.ref_hold_ns, int(self.cfg.reference_timeout_s * 1e9))
+        dt_ns = min(max(t_ns - self.ref_ns, -reach), reach)
         return self.ref.advanced(dt_ns * 1e-9) if dt_ns else self.ref
 
     def _predicted(self, stamp_ns, state, ref):

@@ -51,6 +51,9 @@ KIND_PARAMS = {
 ``waypoints.waypoints`` is flat x0, y0, z0, x1, ... [m])."""
 PATH_POINTS = 200
 """Poses of ``~/path``."""
+WORLD_FRAMES = {C.WORLD_FRAME, 'map'}
+"""The frames a ``goal_pose`` or ``waypoints`` may be in (also empty; ``map`` is taken as
+``odom``, there is no TF lookup); others are dropped."""
 
 
 class _Switch:
@@ -267,16 +270,25 @@ class TrajectoryNode(Node):
         p = msg.pose.position
         goal = np.array([p.x, p.y, p.z])
         q = C._arr4(msg.pose.orientation)
-        if not C.finite(goal, q) or msg.header.frame_id not in ('', 'odom', 'map'):
+        if not C.within(goal, q) or msg.header.frame_id not in ('', *WORLD_FRAMES):
             self.dropped += 1
-            self.get_logger().warning(f'goal_pose dropped (non-finite or frame '
-                                      f'{msg.header.frame_id!r} not odom/map)')
+            why = 'a non-finite or absurd value' if not C.within(goal, q) else \
+                f'frame {msg.header.frame_id!r} is not odom/map'
+            self.get_logger().warning(f'goal_pose dropped: {why}')
             return
         if self.current is None:
             self.get_logger().warning('goal_pose before the first reference: ignored')
             return
         yaw = C.quaternion_yaw(q) if np.linalg.norm(q) > 1e-9 else self.current[L.RYAW]
-        self._set_source(self._transfer(goal, yaw, self.t_last_ns * 1e-9))
+        try:
+            transfer = self._transfer(goal, yaw, self.t_last_ns * 1e-9)
+        except ConfigError as exc:
+            # the transfer's own checks (a goal beyond its workspace): before, the ConfigError
+            # left the callback and ended the node
+            self.dropped += 1
+            self.get_logger().warning(f'goal_pose rejected: {exc}')
+            return
+        self._set_source(transfer)
         self.get_logger().info(f'goal_pose {goal.round(3).tolist()} yaw {yaw:.2f}: transfer '
                                f'{self.source.duration:.2f} s')
 
@@ -284,9 +296,12 @@ class TrajectoryNode(Node):
         pts = np.array([[s.pose.position.x, s.pose.position.y, s.pose.position.z]
                         for s in msg.poses]).reshape(-1, 3)
         quats = np.array([C._arr4(s.pose.orientation) for s in msg.poses]).reshape(-1, 4)
-        if len(pts) == 0 or not C.finite(pts, quats) or self.current is None:
+        frames = {msg.header.frame_id, *(s.header.frame_id for s in msg.poses)} - {''}
+        if len(pts) == 0 or not C.within(pts, quats) or self.current is None or \
+                not frames <= WORLD_FRAMES:
             self.dropped += 1
-            self.get_logger().warning('waypoints dropped (empty, non-finite or before start)')
+            self.get_logger().warning(f'waypoints dropped (empty, non-finite, absurd, before '
+                                      f'start or frames {sorted(frames)} not odom/map)')
             return
         yaws = [C.quaternion_yaw(q) if np.linalg.norm(q) > 1e-9 else self.current[L.RYAW]
                 for q in quats]
