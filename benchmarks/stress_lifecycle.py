@@ -17,8 +17,11 @@ way, the modes taking turns:
 Prints one line per run (an unclean one with the reason) and a row per mode (runs, clean,
 slowest stop [s]); exits 1 if any run was unclean.
 
-Measured on the 2-core machine, ``--runs 20`` (4 min 44 s): 20 of 20 clean; slowest stop 1.14 s
-(sigint), 1.08 s (sigterm), 0.85 s (peer), 0.06 s (launcher).
+Measured on the 2-core machine, ``--runs 200 --dump`` stopped after 152 runs (38 of each
+mode, 38 min): sigterm, peer and launcher 38 of 38 clean, sigint 37 of 38; the slowest clean stop 0.32 s. The unclean
+one: the plant stuck in ``rcl_node_fini`` (rclpy ``Node.destroy_node``), ended by its shutdown
+watchdog at 3 s with exit 1. Before the fixes of ``nodes/common.run`` and the UDP profile
+(``quad_fntsmc.domain.dds_env``), clean stops took 1.1-1.9 s and a killed peer up to 5 s.
 """
 
 import argparse

@@ -88,8 +88,8 @@ class AttitudeControllerNode(ControllerNode):
     MODES = M
     TRIGGER = 'odom'
 
-    def __init__(self):
-        super().__init__('attitude_controller')
+    def __init__(self, **node_kwargs):
+        super().__init__('attitude_controller', **node_kwargs)
         self.sp = None
         self.law = getattr(self.ctrl, self.out.law)
         if self.out.law == 'rates' and self.ctrl.name not in RATE_OUTPUT_NAMES:

@@ -55,8 +55,8 @@ class ControllerNode(Node):
     MODES = None            # the failsafe-mode enum (its NOMINAL is the initial mode)
     TRIGGER = 'timer'       # default of the ``trigger`` parameter
 
-    def __init__(self, node_name):
-        super().__init__(node_name)
+    def __init__(self, node_name, **node_kwargs):
+        super().__init__(node_name, **node_kwargs)
         self.lockstep, scenario = declare_common(self)
         name = declare(self, 'controller', 'fntsmc_rbfnn',
                        f'controller, one of {", ".join(CONTROLLER_NAMES)}', read_only=True)
@@ -106,9 +106,16 @@ class ControllerNode(Node):
     def _keep(self, store, ns, value):
         """Lockstep: keep an input stamped ``ns`` in ``store`` (``odoms`` or ``inputs``); False
         when that step is answered already (the cached answer goes out again instead: a re-sent
-        input never re-runs the loop)."""
+        input never re-runs the loop), or when it is odometry older than the last answered step
+        (counted in ``stale``)."""
         if ns in self.done:
             self.pub.publish(self.done[ns])
+            return False
+        if store is self.odoms and self.done and ns < max(self.done):
+            # odometry of a step before the last one answered, and not among the answers kept:
+            # steps run in order, so it can never be answered; kept, it blocked every later step
+            # (the loop waits for the oldest odometry's input, which had been forgotten)
+            self.stale += 1
             return False
         store[ns] = value
         if len(store) > BACKLOG:

@@ -52,8 +52,8 @@ class PositionControllerNode(ControllerNode):
     INPUT = ('reference', 'reference')
     MODES = M
 
-    def __init__(self):
-        super().__init__('position_controller')
+    def __init__(self, **node_kwargs):
+        super().__init__('position_controller', **node_kwargs)
         self.ref = self.hold_ref = self.sp = None
         self.ref_ns = self.ref_hold_ns = 0
         self.yaw = 0.0
