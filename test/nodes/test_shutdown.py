@@ -40,25 +40,42 @@ sys.exit(run(Busy))
 '''
 
 
-def test_sigint_inside_a_c_callback_exits_cleanly(ros_env, tmp_path):
-    log = tmp_path / 'busy.log'
+def _start(code, ros_env, log, ready, settle_s=0.3):
+    """A node process running ``code``, once its output shows ``ready`` (and ``settle_s`` more)."""
     with log.open('w') as out:
-        proc = subprocess.Popen([sys.executable, '-c', NODE], env=ros_env, stdout=out,
+        proc = subprocess.Popen([sys.executable, '-c', code], env=ros_env, stdout=out,
                                 stderr=subprocess.STDOUT)
     try:
         deadline = time.monotonic() + 20.0
-        while 'inside C callback' not in log.read_text():
+        while ready not in log.read_text():
             assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
             time.sleep(0.02)
-        time.sleep(0.1)
+    except BaseException:
+        proc.kill()
+        proc.wait()
+        raise
+    time.sleep(settle_s)
+    return proc
+
+
+def _stop(proc, signum, timeout_s):
+    """(exit code, seconds from ``signum`` to the exit); the process is killed if it outlives
+    ``timeout_s``."""
+    try:
         sent = time.monotonic()
-        proc.send_signal(signal.SIGINT)
-        rc = proc.wait(timeout=5.0)
-        took = time.monotonic() - sent
+        proc.send_signal(signum)
+        rc = proc.wait(timeout=timeout_s)
+        return rc, time.monotonic() - sent
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_sigint_inside_a_c_callback_exits_cleanly(ros_env, tmp_path):
+    log = tmp_path / 'busy.log'
+    proc = _start(NODE, ros_env, log, 'inside C callback', settle_s=0.1)
+    rc, took = _stop(proc, signal.SIGINT, 5.0)
     text = log.read_text()
     assert rc == 0, text
     assert 'Traceback' not in text and 'KeyboardInterrupt' not in text, text
@@ -106,33 +123,12 @@ sys.exit(run(Stuck))
 """
 
 
-def _start(code, ros_env, log, ready):
-    with log.open('w') as out:
-        proc = subprocess.Popen([sys.executable, '-c', code], env=ros_env, stdout=out,
-                                stderr=subprocess.STDOUT)
-    deadline = time.monotonic() + 20.0
-    while ready not in log.read_text():
-        assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
-        time.sleep(0.02)
-    time.sleep(0.3)
-    return proc
-
-
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
 def test_a_node_ends_at_once_on_either_signal(ros_env, tmp_path, signum):
     """Teardown and exit take well under a second: the interpreter's final garbage collection
     (0.8 s quiet, over 2 s under load) is skipped, as are its rclpy handle destructors."""
     log = tmp_path / 'quiet.log'
-    proc = _start(QUIET, ros_env, log, 'spinning')
-    try:
-        sent = time.monotonic()
-        proc.send_signal(signum)
-        rc = proc.wait(timeout=10.0)
-        took = time.monotonic() - sent
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    rc, took = _stop(_start(QUIET, ros_env, log, 'spinning'), signum, 10.0)
     assert rc == 0, log.read_text()
     assert took < 0.5, f'{took:.2f} s to exit'
 
@@ -142,16 +138,7 @@ def test_a_node_stuck_in_c_prints_where_and_exits(ros_env, tmp_path):
     exit 1 about SHUTDOWN_GRACE_S after SIGINT, the stuck callback named in the stacks."""
     from quad_fntsmc.nodes.common import SHUTDOWN_GRACE_S
     log = tmp_path / 'stuck.log'
-    proc = _start(STUCK, ros_env, log, 'stuck')
-    try:
-        sent = time.monotonic()
-        proc.send_signal(signal.SIGINT)
-        rc = proc.wait(timeout=SHUTDOWN_GRACE_S + 10.0)
-        took = time.monotonic() - sent
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    rc, took = _stop(_start(STUCK, ros_env, log, 'stuck'), signal.SIGINT, SHUTDOWN_GRACE_S + 10.0)
     text = log.read_text()
     assert rc == 1, text
     assert SHUTDOWN_GRACE_S - 0.1 < took < SHUTDOWN_GRACE_S + 1.5, f'{took:.2f} s'
