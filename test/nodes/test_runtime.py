@@ -10,6 +10,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from conftest import start_graph
 
@@ -81,21 +82,35 @@ def test_hover_goal_pose_and_runtime_gains(launch, probe, tmp_path):
     time.sleep(1.0)
     assert np.linalg.norm(latest_position(probe, truth) - target) < 0.05
 
-    # a valid change takes effect: a low tilt limit slows a long horizontal transfer
+    # a valid change takes effect: a low tilt limit holds a long horizontal transfer to it.
+    # The limit bounds the commanded attitude exactly; the vehicle's own tilt follows it with
+    # the attitude loop's transient on top (offline, the same saturated transfer peaks at
+    # 0.061-0.068 rad for a 0.05 rad command, and a loaded real-time run adds delay to that:
+    # 0.084 was seen in CI), so the true tilt is bounded in the bulk, not at its peak.
     res = probe.call(SetParameters, srv,
                SetParameters.Request(parameters=[_param('limits.tilt_max', 0.05)]))
     assert res.results[0].successful, res.results[0].reason
     got = probe.call(GetParameters, f'{ns}/position_controller/get_parameters',
                GetParameters.Request(names=['limits.tilt_max']))
     assert math.isclose(got.values[0].double_value, 0.05)
-    tilts = []
+    tilts, commanded = [], []
     probe.node.create_subscription(Odometry, truth, lambda m: tilts.append(
-        2 * math.asin(min(1.0, math.hypot(m.pose.pose.orientation.x,
-                                          m.pose.pose.orientation.y)))), 10)
+        _tilt(m.pose.pose.orientation)), 10)
+    probe.node.create_subscription(
+        MultiDOFJointTrajectory, f'{ns}/attitude_setpoint', lambda m: commanded.append(
+            _tilt(m.points[0].transforms[0].rotation)), 10)
     goal.pose.position.x = -1.0
     goal_pub.publish(goal)
     time.sleep(3.0)
-    assert tilts and max(tilts) < 0.05 + 0.03, max(tilts)
+    assert len(commanded) > 100 and len(tilts) > 100, (len(commanded), len(tilts))
+    assert 0.049 < max(commanded) <= 0.05 + 1e-9, max(commanded)       # reached, never passed
+    assert np.percentile(tilts, 90) < 0.055, np.percentile(tilts, 90)
+    assert max(tilts) < 0.05 * 2, max(tilts)
+
+
+def _tilt(q):
+    """Tilt [rad] of an attitude quaternion's body z axis from the world's (any yaw)."""
+    return 2 * math.asin(min(1.0, math.hypot(q.x, q.y)))
 
 
 def test_failsafes_on_lost_odometry_and_nan_input(launch, probe, tmp_path):
