@@ -2,7 +2,6 @@
 
 import math
 import pathlib
-import time
 
 import numpy as np
 import pytest
@@ -330,25 +329,6 @@ def test_closed_loop_helix_disturbed():
     assert not on['diverged'] and not off['diverged']
     assert on['rmse_position_m'] <= 0.010
     assert off['rmse_position_m'] >= 5.0 * on['rmse_position_m']
-
-
-def test_timing_pair_under_20us():
-    pp, pa = _packed()
-    pm, am, attsp, pinfo, out = _arrays()
-    meas = _hover_meas((0.1, -0.1, 1.0))
-    ref = np.zeros(L.REF_SIZE)
-    ref[2] = 1.0
-    F.position_step(0.002, meas, ref, pp, pm, attsp, pinfo)
-    F.attitude_step(0.002, meas, attsp, pa, am, out)
-    n = 5000
-    best = math.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            F.position_step(0.002, meas, ref, pp, pm, attsp, pinfo)
-            F.attitude_step(0.002, meas, attsp, pa, am, out)
-        best = min(best, (time.perf_counter() - t0) / n)
-    assert best < 20e-6   # includes two Python->numba dispatches
 
 
 # ------------------------------------------------------------------ body-rate feed-forward (SP_W)

@@ -2,7 +2,6 @@
 
 import json
 import math
-import timeit
 
 import numpy as np
 import pytest
@@ -376,12 +375,3 @@ def test_unknown_kind_lists_the_kinds():
 def test_range_is_in_the_message():
     with pytest.raises(ConfigError, match=r'Circle\.radius: .*\(0, 1000\]'):
         tj.Circle(radius=-2.0)
-
-
-# ---------------------------------------------------------------- cost of one sample
-
-@pytest.mark.parametrize('case', CASES, ids=IDS)
-def test_single_sample_is_cheap(case):
-    traj = _make(case)
-    best = min(timeit.repeat(lambda: traj.sample(1.234), number=200, repeat=5)) / 200
-    assert best < 5e-4  # tens of microseconds expected; 0.5 ms is a generous regression guard

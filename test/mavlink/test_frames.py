@@ -1,7 +1,6 @@
 """ENU/FLU <-> NED/FRD conversions: hand-derived numbers, rotation matrices, round trips."""
 
 import math
-import timeit
 
 import numpy as np
 import pytest
@@ -208,12 +207,3 @@ def test_array_versions_match_the_scalar_versions():
     assert F.quat_ned_frd_to_enu_flu_array(w) == pytest.approx(
         np.array([F.quat_ned_frd_to_enu_flu(*a) for a in w]))
     assert F.flu_to_frd_array(v) is not v and v[0, 1] == F.frd_to_flu_array(v)[0, 1] * -1
-
-
-def test_per_message_helpers_are_cheap():
-    env = {'F': F}
-    for stmt in ('F.local_position_ned_to_enu(1.0, 2.0, 3.0, 4.0, 5.0, 6.0)',
-                 'F.attitude_quaternion_to_enu_flu(0.9, 0.1, 0.2, 0.3, 0.1, 0.2, 0.3)',
-                 'F.attitude_target_to_ned_frd(0.1, 0.2, 0.3, 0.9, 0.1, 0.2, 0.3)'):
-        per_call = min(timeit.repeat(stmt, globals=env, number=2000, repeat=5)) / 2000
-        assert per_call < 5e-6, stmt

@@ -55,7 +55,7 @@ from conftest import CONFIG, NodeProcess, Probe, write_params
 
 from quad_fntsmc.core.types import Reference
 from quad_fntsmc.core.vehicle import VehicleParams
-from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D
+from quad_fntsmc.nodes import cdr, conversions as C, diagnostics as D, qos
 
 MS = 1_000_000
 PERIOD_NS = 10 * MS
@@ -824,6 +824,8 @@ def test_plant_wrench_fields(rig):
         rig.drop('plant', expect)
         rig.plant_steps(t)
         sent[0] += 1
+        if sent[0] % (qos.STREAM_DEPTH - 1) == 0:
+            plant_took_everything(rig, pub, sent[0])
 
     for i, path in enumerate(WRENCH_READ):
         msg = good_wrench(rig.now())
@@ -842,6 +844,7 @@ def test_plant_wrench_fields(rig):
         send(msg, expect)
 
     run()
+    plant_took_everything(rig, pub, sent[0])
     assert sent[0] == len(WRENCH_READ) + 60 == 66
     rig.assert_outputs_finite()
     positions = [np.array([m.pose.pose.position.x, m.pose.pose.position.y,
@@ -850,6 +853,20 @@ def test_plant_wrench_fields(rig):
     drift = max(np.linalg.norm(p - positions[0]) for p in positions)
     assert drift < 0.05, drift
     rig.check_counters('plant')
+
+
+def plant_took_everything(rig, pub, k):
+    """Flow control for the plant's 5-deep best-effort command reader: the plant's own odometry
+    step after a send shows that its executor ran, not that the sample had reached its reader
+    (under load the DDS receive thread lags; samples piled up and 4 of 66 were lost once at load
+    12). Every STREAM_DEPTH - 1 inputs, a marker command with its own stamp (``1000 + k`` s) goes
+    after them; its stamp in the diagnostics (``command_stamp_s``, at 2 Hz) shows that the plant
+    has taken it, and so everything before it: at most STREAM_DEPTH samples are ever in flight."""
+    stamp_s = 1000 + k
+    pub.publish(good_wrench(stamp_s * 10**9))
+    assert rig.probe.wait_for(lambda: (rig.diagnostics('plant') or {}).get(
+        'command_stamp_s') == D.format_value(float(stamp_s)), 5.0), rig.diagnostics('plant')
+    rig.alive('plant')
 
 
 # ----- the trajectory ------------------------------------------------------------------------
