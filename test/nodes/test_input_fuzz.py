@@ -31,6 +31,7 @@ are dropped.
 import array
 import collections
 import concurrent.futures
+import itertools
 import math
 import os
 import threading
@@ -825,7 +826,7 @@ def test_plant_wrench_fields(rig):
         rig.plant_steps(t)
         sent[0] += 1
         if sent[0] % (qos.STREAM_DEPTH - 1) == 0:
-            plant_took_everything(rig, pub, sent[0])
+            plant_took_everything(rig, pub)
 
     for i, path in enumerate(WRENCH_READ):
         msg = good_wrench(rig.now())
@@ -844,7 +845,7 @@ def test_plant_wrench_fields(rig):
         send(msg, expect)
 
     run()
-    plant_took_everything(rig, pub, sent[0])
+    plant_took_everything(rig, pub)
     assert sent[0] == len(WRENCH_READ) + 60 == 66
     rig.assert_outputs_finite()
     positions = [np.array([m.pose.pose.position.x, m.pose.pose.position.y,
@@ -855,14 +856,18 @@ def test_plant_wrench_fields(rig):
     rig.check_counters('plant')
 
 
-def plant_took_everything(rig, pub, k):
-    """Flow control for the plant's 5-deep best-effort command reader: the plant's own odometry
-    step after a send shows that its executor ran, not that the sample had reached its reader
-    (under load the DDS receive thread lags; samples piled up and 4 of 66 were lost once at load
-    12). Every STREAM_DEPTH - 1 inputs, a marker command with its own stamp (``1000 + k`` s) goes
-    after them; its stamp in the diagnostics (``command_stamp_s``, at 2 Hz) shows that the plant
-    has taken it, and so everything before it: at most STREAM_DEPTH samples are ever in flight."""
-    stamp_s = 1000 + k
+_PLANT_MARKERS = itertools.count(1001)
+
+
+def plant_took_everything(rig, pub):
+    """Flow control for the plant's 5-deep best-effort command reader. The plant's own odometry
+    step after a send shows that its executor ran, not that the sample had reached its reader:
+    under load the DDS receive thread lags, samples piled up, and 4 of 66 were lost once at load
+    12. So every STREAM_DEPTH - 1 inputs a marker command with a stamp of its own (1001 s,
+    1002 s, ...) follows them; its stamp in the diagnostics (``command_stamp_s``, at 2 Hz) shows
+    that the plant has taken it and everything before it: at most STREAM_DEPTH samples are ever
+    in flight."""
+    stamp_s = next(_PLANT_MARKERS)
     pub.publish(good_wrench(stamp_s * 10**9))
     assert rig.probe.wait_for(lambda: (rig.diagnostics('plant') or {}).get(
         'command_stamp_s') == D.format_value(float(stamp_s)), 5.0), rig.diagnostics('plant')
@@ -1282,12 +1287,17 @@ def test_raw_payloads(rig, key, topic):
         kinds[kind] += 1
         if flow is None:
             rig.plant_steps(t)
+            n = sum(kinds.values())
+            if n % (qos.STREAM_DEPTH - 1) == 0:
+                plant_took_everything(rig, rig.pub(key, topic))
         else:
             if key in ('pos', 'att'):
                 rig.feed_input(key)
             flow()
 
     run()
+    if flow is None:
+        plant_took_everything(rig, rig.pub(key, topic))
     assert sum(kinds.values()) >= RAW_EXAMPLES, kinds
     assert kinds['malformed'] > 0, kinds
     rig.assert_outputs_finite()
