@@ -50,9 +50,10 @@ time since the previous sample. Per node:
 - ``nan`` [-]: cumulative since the warm-up: messages with a NaN/inf field in the node's output
   stream as decoded by the probe, plus the node's own ``dropped_nonfinite`` (non-finite inputs it
   dropped; the trajectory's counter also counts goals in a wrong frame);
-- ``drops`` [-]: cumulative: ``dropped_malformed`` (+ ``invalid_outputs`` of the controllers:
-  core outputs replaced by the failsafe output) from diagnostics, plus payloads the probe could
-  not decode;
+- ``drops`` [-]: cumulative: ``dropped_malformed`` (+ ``dropped_stale``, odometry with a stamp
+  repeated or older than an answered step, and ``invalid_outputs``, core outputs replaced by the
+  failsafe output, of the controllers) from diagnostics, plus payloads the probe could not
+  decode;
 - ``fs_entries`` [-]: cumulative failsafe entries, the controllers' ``failsafe A -> B`` log
   lines on ``/rosout`` with B not NOMINAL (catches a failsafe shorter than the 0.5 s
   diagnostics period); ``fs_reports`` [-]: cumulative diagnostics reports of a non-nominal state
@@ -488,7 +489,8 @@ class Sampler:
                 return int(float(v.get(key, 0)))
             except ValueError:
                 return 0
-        return num('dropped_nonfinite'), num('dropped_malformed') + num('invalid_outputs')
+        return num('dropped_nonfinite'), (num('dropped_malformed') + num('dropped_stale')
+                                          + num('invalid_outputs'))
 
     def sample(self, first=False):
         probe = self.probe
