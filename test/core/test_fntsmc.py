@@ -3,6 +3,7 @@
 import math
 import pathlib
 
+import numba
 import numpy as np
 import pytest
 import yaml
@@ -20,7 +21,7 @@ NOM = VEH.scaled(0.9, 0.9)               # controller's nominal model (-10 %)
 
 
 def _gains(half, **groups):
-    y = yaml.safe_load(YAML.read_text())[half]
+    y = yaml.load(YAML.read_text(), Loader=getattr(yaml, 'CSafeLoader', yaml.SafeLoader))[half]
     for grp, vals in groups.items():
         y[grp].update(vals)
     return y
@@ -258,6 +259,24 @@ def test_cross_checks():
         F.check_cascade(pg, ag)
 
 
+@numba.njit(cache=True)
+def _rigid_body_substeps(q, w, tau, t, h, sub, inertia, kr, dist):
+    """``sub`` explicit Euler steps of ``h`` [s] of the body rates ``w`` and quaternion ``q``
+    (x, y, z, w; in place) under torque ``tau`` [N m], gyroscopic and linear drag torque and,
+    with ``dist``, the d_a of algorithm.md 6.2 [rad/s^2] (compiled: 120k substeps per loop)."""
+    for j in range(sub):
+        tt = t + j * h
+        da = np.array([3 * math.sin(2 * tt), 3 * math.cos(2 * tt), math.sin(tt)]) if dist \
+            else np.zeros(3)
+        wd = (tau - np.cross(w, inertia * w) - kr * w) / inertia + da
+        w += h * wd
+        x, y, z, ww = q
+        qd = 0.5 * np.array([ww * w[0] + y * w[2] - z * w[1], ww * w[1] + z * w[0] - x * w[2],
+                             ww * w[2] + x * w[1] - y * w[0], -x * w[0] - y * w[1] - z * w[2]])
+        q += h * qd
+        q /= np.linalg.norm(q)
+
+
 def _attitude_loop(enabled, t_end=12.0, dist=True):
     """Rigid body only: true inertia = nominal / 0.9, drag torque, d_a of algorithm.md 6.2 from
     t = 0, the 1 kHz attitude half tracking a smooth Euler reference; 10 physics substeps."""
@@ -271,9 +290,9 @@ def _attitude_loop(enabled, t_end=12.0, dist=True):
     dt = 1e-3
     sub = 10
     h = dt / sub
-    errs = []
+    errs = np.zeros((int(t_end / dt), 6))
     e = np.zeros(3)
-    for k in range(int(t_end / dt)):
+    for k in range(len(errs)):
         t = k * dt
         rd = (0.3 * math.sin(t), 0.2 * math.cos(1.3 * t) - 0.2, 0.5 * math.sin(0.5 * t))
         attsp[L.SP_THRUST] = NOM.hover_thrust
@@ -282,24 +301,15 @@ def _attitude_loop(enabled, t_end=12.0, dist=True):
         meas[6:10] = q
         meas[10:13] = w
         F.attitude_step(dt, meas, attsp, pa, am, out)
-        tau = out[L.O_TORQUE].copy()
-        for j in range(sub):
-            tt = t + j * h
-            da = np.array([3 * math.sin(2 * tt), 3 * math.cos(2 * tt), math.sin(tt)]) if dist \
-                else np.zeros(3)
-            wd = (tau - np.cross(w, inertia * w) - kr * w) / inertia + da
-            w = w + h * wd
-            x, y, z, ww = q
-            qd = 0.5 * np.array([ww * w[0] + y * w[2] - z * w[1], ww * w[1] + z * w[0] - x * w[2],
-                                 ww * w[2] + x * w[1] - y * w[0], -x * w[0] - y * w[1] - z * w[2]])
-            q = q + h * qd
-            q /= np.linalg.norm(q)
+        _rigid_body_substeps(q, w, out[L.O_TORQUE].copy(), t, h, sub, inertia, kr, dist)
         quat_to_euler(q, e)
-        err = np.r_[e, e] - np.r_[rd, out[L.O_ATT_D]]
+        err = errs[k]
+        err[:3] = e
+        err[:3] -= rd
+        err[3:] = e
+        err[3:] -= out[L.O_ATT_D]
         err[2] = (err[2] + math.pi) % (2 * math.pi) - math.pi
         err[5] = (err[5] + math.pi) % (2 * math.pi) - math.pi
-        errs.append(err)
-    errs = np.array(errs)
     late = np.arange(len(errs)) * dt >= 4.0
     rms = np.sqrt((errs[late] ** 2).mean(axis=0))
     return rms[3:], rms[:3]
