@@ -146,9 +146,11 @@ class AttitudeControllerNode(ControllerNode):
     def _update_mode(self):
         now = self._now()
         if not self.odom_wd.fresh(now):
-            self.mode.set(M.BLIND_DESCENT, now, f'odometry age {self.odom_wd.age(now):.2f} s')
+            self.mode.set(M.BLIND_DESCENT, now, self.odom_wd.stale_reason(now, 'odometry'),
+                          self.odom_wd.last is None)
         elif not self.input_wd.fresh(now):
-            self.mode.set(M.LEVEL_DESCENT, now, f'setpoint age {self.input_wd.age(now):.2f} s')
+            self.mode.set(M.LEVEL_DESCENT, now, self.input_wd.stale_reason(now, 'setpoint'),
+                          self.input_wd.last is None)
         else:
             self.mode.set(M.NOMINAL, now)
         return self.mode.mode

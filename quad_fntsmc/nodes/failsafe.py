@@ -106,27 +106,41 @@ class Watchdog:
         """True when a good message arrived within ``timeout_s``."""
         return self.age(t) <= self.timeout_s
 
+    def stale_reason(self, t, what):
+        """Why the input ``what`` is stale at ``t``: 'no <what> yet' or '<what> age X s'."""
+        return f'no {what} yet' if self.last is None else f'{what} age {self.age(t):.2f} s'
+
+
+STARTUP_GRACE_S = 5.0
+"""A failsafe entered because an input has not arrived yet is logged as information for this
+long after the node started [s, wall time]; past it, as the warning it then is (a wrong topic)."""
+
 
 class ModeLog:
-    """Log mode changes once, and a reminder every 2 s while in a failsafe (throttled)."""
+    """Log mode changes once, and a reminder every 2 s while in a failsafe (throttled).
+
+    ``waiting`` (an input never received yet) within ``STARTUP_GRACE_S`` of the start logs at
+    info level: every start holds until the first odometry, and that is not a fault."""
 
     def __init__(self, node, initial):
         self._node = node
         self.mode = initial
         self.since = None
+        self._started = time.monotonic()
 
-    def set(self, mode, t, reason=''):
+    def set(self, mode, t, reason='', waiting=False):
         """Switch to ``mode`` at watchdog time ``t``; returns True on a change."""
         log = self._node.get_logger()
+        quiet = waiting and time.monotonic() - self._started < STARTUP_GRACE_S
         if mode != self.mode:
             text = f'failsafe {self.mode.value} -> {mode.value}' + (f': {reason}' if reason else '')
-            if mode.value == 'NOMINAL':
+            if mode.value == 'NOMINAL' or quiet:
                 log.info(text)
             else:
                 log.warning(text)
             self.mode, self.since = mode, t
             return True
-        if mode.value != 'NOMINAL':
+        if mode.value != 'NOMINAL' and not quiet:
             log.warning(f'failsafe {mode.value} active' + (f': {reason}' if reason else ''),
                         throttle_duration_sec=2.0)
         return False

@@ -163,14 +163,15 @@ class PositionControllerNode(ControllerNode):
             blind = self.mode.mode in (M.BLIND_HOLD, M.BLIND_LAND)
             land = blind and (self.mode.mode == M.BLIND_LAND or
                               self.mode.duration(now) >= self.cfg.hold_time_s)
-            reason = f'odometry age {self.odom_wd.age(now):.2f} s'
-            self.mode.set(M.BLIND_LAND if land else M.BLIND_HOLD, now, reason)
+            self.mode.set(M.BLIND_LAND if land else M.BLIND_HOLD, now,
+                          self.odom_wd.stale_reason(now, 'odometry'), self.odom_wd.last is None)
         elif not self.input_wd.fresh(now):
             if self.mode.mode != M.HOLD:
                 src = self.ref if self.ref is not None else \
                     Reference(self.state.position, yaw=self.yaw)
                 self.hold_ref = Reference(src.position, yaw=src.yaw)
-            self.mode.set(M.HOLD, now, f'reference age {self.input_wd.age(now):.2f} s')
+            self.mode.set(M.HOLD, now, self.input_wd.stale_reason(now, 'reference'),
+                          self.input_wd.last is None)
         else:
             self.mode.set(M.NOMINAL, now)
         return self.mode.mode
