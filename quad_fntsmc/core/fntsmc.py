@@ -230,30 +230,38 @@ def _rate_feedforward(dt, attsp, params, mem):
 
 
 @numba.njit(**JIT)
+def _invalid_setpoint(ref, params, attsp, pinfo):
+    """SP_VALID = 0: level at the reference yaw (0 if not finite), nominal hover thrust, zero
+    rates; pinfo zeroed."""
+    yaw = ref[L.RYAW]
+    if not math.isfinite(yaw):
+        yaw = 0.0
+    attsp[L.SP_THRUST] = params[PP_HOVER]
+    attsp[SP_Q0] = 0.0
+    attsp[SP_Q0 + 1] = 0.0
+    attsp[SP_Q0 + 2] = math.sin(0.5 * yaw)
+    attsp[SP_Q0 + 3] = math.cos(0.5 * yaw)
+    for k in range(3):
+        attsp[SP_W0 + k] = 0.0
+        attsp[SP_WDOT0 + k] = 0.0
+    attsp[L.SP_VALID] = 0.0
+    for k in range(L.PINFO_SIZE):
+        pinfo[k] = 0.0
+
+
+@numba.njit(**JIT)
 def position_step(dt, meas, ref, params, mem, attsp, pinfo):
     """Position half of FNTSMC(+RBFNN): writes attsp (12,) and pinfo (11,); see module doc.
 
     dt [s]; meas (14,) P, V, Q, W, ADAPT; ref (18,); params (POSITION_PARAM_SIZE,);
     mem (POSITION_MEM_SIZE,). SP_W is the body-rate feed-forward of :func:`_rate_feedforward`,
-    SP_WDOT = 0. Non-finite meas/ref/dt -> SP_VALID = 0, level hover setpoint at the nominal hover
-    thrust, zero rates, mem untouched.
+    SP_WDOT = 0. Non-finite meas/ref/dt, or finite ones so large that the law's output overflows
+    (a velocity of 1e308) -> SP_VALID = 0, level hover setpoint at the nominal hover thrust, zero
+    rates, mem untouched.
     """
     ok = all_finite(meas) and all_finite(ref) and math.isfinite(dt)
     if not ok:
-        yaw = ref[L.RYAW]
-        if not math.isfinite(yaw):
-            yaw = 0.0
-        attsp[L.SP_THRUST] = params[PP_HOVER]
-        attsp[SP_Q0] = 0.0
-        attsp[SP_Q0 + 1] = 0.0
-        attsp[SP_Q0 + 2] = math.sin(0.5 * yaw)
-        attsp[SP_Q0 + 3] = math.cos(0.5 * yaw)
-        for k in range(3):
-            attsp[SP_W0 + k] = 0.0
-            attsp[SP_WDOT0 + k] = 0.0
-        attsp[L.SP_VALID] = 0.0
-        for k in range(L.PINFO_SIZE):
-            pinfo[k] = 0.0
+        _invalid_setpoint(ref, params, attsp, pinfo)
         return
     g = params[PP_G]
     n = int(params[R_N])
@@ -266,6 +274,9 @@ def position_step(dt, meas, ref, params, mem, attsp, pinfo):
         pinfo[i] = u
         pinfo[3 + i] = fh
         pinfo[7 + i] = s
+    if not (math.isfinite(pinfo[0]) and math.isfinite(pinfo[1]) and math.isfinite(pinfo[2])):
+        _invalid_setpoint(ref, params, attsp, pinfo)    # before the clamp makes inf * 0 = NaN
+        return
     up = pinfo[L.PI_UP]
     sat = limit_acceleration(up, g, params[PP_TILT], params[PP_AMIN], params[PP_AMAX], up)
     acceleration_to_attsp(up, g, ref[L.RYAW], params[PP_MASS], attsp)

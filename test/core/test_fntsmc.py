@@ -126,6 +126,34 @@ def test_outputs_within_limits_random_inputs():
         assert out[L.O_WNORM] <= math.sqrt(3) * 300.0 + 1e-9
 
 
+@pytest.mark.parametrize('index', [3, 4, 5])
+@pytest.mark.parametrize('big', [1.7e308, -1.7e308])
+def test_overflowing_finite_input_is_invalid_and_leaves_mem(index, big):
+    """A finite measurement so large that the law's output overflows (a velocity of
+    1.7e308: the clamp made inf * 0 = NaN of it, and the rate feed-forward kept that NaN in
+    mem for good): the setpoint is the invalid level hover one, mem is untouched, and the next
+    sane step is what it would have been without the absurd one."""
+    pp, _ = _packed()
+    pm, _, attsp, pinfo, _ = _arrays()
+    meas = _hover_meas()
+    ref = np.zeros(L.REF_SIZE)
+    ref[0:3] = (0.3, 0.0, 1.2)
+    for _ in range(20):
+        F.position_step(0.002, meas, ref, pp, pm, attsp, pinfo)
+    pm0 = pm.copy()
+    twin, sp_twin, info_twin = pm.copy(), attsp.copy(), pinfo.copy()
+    absurd = meas.copy()
+    absurd[index] = big
+    with np.errstate(over='ignore', invalid='ignore'):
+        F.position_step(0.002, absurd, ref, pp, pm, attsp, pinfo)
+    assert np.array_equal(pm, pm0)
+    assert attsp[L.SP_VALID] == 0.0 and np.all(np.isfinite(attsp)) and np.all(np.isfinite(pinfo))
+    assert attsp[L.SP_THRUST] == pytest.approx(NOM.hover_thrust, rel=1e-15)
+    F.position_step(0.002, meas, ref, pp, pm, attsp, pinfo)
+    F.position_step(0.002, meas, ref, pp, twin, sp_twin, info_twin)
+    assert attsp[L.SP_VALID] == 1.0 and np.array_equal(attsp, sp_twin) and np.array_equal(pm, twin)
+
+
 @pytest.mark.parametrize('where', ['meas', 'ref', 'attsp', 'dt'])
 @pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf])
 def test_nonfinite_input_invalid_safe_mem_unchanged(where, bad):
