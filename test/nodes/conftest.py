@@ -20,6 +20,18 @@ REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / 'config' / 'quad_fntsmc.yaml'
 
 
+LOG_DIR = None
+"""Where NodeProcess logs go: a folder of this session's pytest basetemp (pytest keeps the last
+three sessions' and removes older ones), set by ``_node_logs``; the system temp dir outside a
+session."""
+
+
+@pytest.fixture(scope='session', autouse=True)
+def _node_logs(tmp_path_factory):
+    global LOG_DIR
+    LOG_DIR = tmp_path_factory.mktemp('node_logs')
+    yield
+    LOG_DIR = None
 
 
 @pytest.fixture(scope='session')
@@ -62,7 +74,7 @@ class NodeProcess:
     def __init__(self, module, env, namespace='/', params_files=(), params=None, cwd=REPO):
         self.module = module
         self.log = tempfile.NamedTemporaryFile('w+', prefix=f'{module}-', suffix='.log',
-                                               delete=False)
+                                               dir=LOG_DIR, delete=False)
         argv = [sys.executable, '-m', f'quad_fntsmc.nodes.{module}', '--ros-args',
                 '-r', f'__ns:={namespace}']
         for f in params_files:
