@@ -85,8 +85,9 @@ def test_hover_goal_pose_and_runtime_gains(launch, probe, tmp_path):
     # a valid change takes effect: a low tilt limit holds a long horizontal transfer to it.
     # The limit bounds the commanded attitude exactly; the vehicle's own tilt follows it with
     # the attitude loop's transient on top (offline, the same saturated transfer peaks at
-    # 0.061-0.068 rad for a 0.05 rad command, and a loaded real-time run adds delay to that:
-    # 0.084 was seen in CI), so the true tilt is bounded in the bulk, not at its peak.
+    # 0.061-0.068 rad for a 0.05 rad command; in real time the delays of a loaded machine add
+    # to it: 0.084 rad in a CI run, 0.138 at load 8), so the true tilt is bounded in the bulk,
+    # and its peak only against a vehicle the limit does not hold (the default is 0.6 rad).
     res = probe.call(SetParameters, srv,
                SetParameters.Request(parameters=[_param('limits.tilt_max', 0.05)]))
     assert res.results[0].successful, res.results[0].reason
@@ -105,7 +106,7 @@ def test_hover_goal_pose_and_runtime_gains(launch, probe, tmp_path):
     assert len(commanded) > 100 and len(tilts) > 100, (len(commanded), len(tilts))
     assert 0.049 < max(commanded) <= 0.05 + 1e-9, max(commanded)       # reached, never passed
     assert np.percentile(tilts, 90) < 0.055, np.percentile(tilts, 90)
-    assert max(tilts) < 0.05 * 2, max(tilts)
+    assert max(tilts) < 0.25, max(tilts)
 
 
 def _tilt(q):
