@@ -33,6 +33,8 @@ setup(
         # the MAVLink backend; pyserial for serial-port URLs (/dev/ttyACM0,921600)
         'mavlink': ['pymavlink>=2.4', 'pyserial>=3.5'],
         'test': ['pytest>=7', 'colcon-common-extensions', 'hypothesis>=6'],
+        # --cluster for montecarlo / tune / report: Dask distributed (docs/cluster.md)
+        'cluster': ['dask>=2024.1', 'distributed>=2024.1'],
         # benchmarks/bench_rotorpy.py: our controllers on RotorPy's simulator
         'benchmark': ['rotorpy>=2'],
     },

@@ -53,9 +53,11 @@ def _montecarlo(args):
     names = mc.parse_controllers(args.controller)
     if not args.json:
         print('first call compiles the numba kernels (~10 s, cached afterwards)', file=sys.stderr)
-    res = mc.run_montecarlo(args.scenario, names, args.runs, args.seed, args.mass_error,
-                            args.inertia_error, args.wind, gains, args.fail_rmse, args.chunk,
-                            progress=not args.no_progress, vehicle=vehicle)
+    with _executor(args) as ex:
+        res = mc.run_montecarlo(args.scenario, names, args.runs, args.seed, args.mass_error,
+                                args.inertia_error, args.wind, gains, args.fail_rmse,
+                                args.chunk, progress=not args.no_progress, vehicle=vehicle,
+                                executor=ex)
     if args.plot:
         mc.plot_distributions(res, args.plot)
     if args.json:
@@ -77,17 +79,38 @@ def _montecarlo(args):
     return 0
 
 
+def _executor(args):
+    """The executor of ``--cluster`` (in-process without it); connects before any output."""
+    from quad_fntsmc.evaluation import executor
+    if args.cluster:
+        print(f'connecting to --cluster {args.cluster} (timeout {args.cluster_timeout:g} s)',
+              file=sys.stderr)
+    return executor.connect(args.cluster, args.cluster_timeout)
+
+
 def _report(args):
     from quad_fntsmc.evaluation import report
-    path = report.generate(args.out, args.runs, args.seed, args.tuned_runs, args.tuned,
-                           args.vehicle, args.readme, progress=True, range_runs=args.range_runs)
+    with _executor(args) as ex:
+        path = report.generate(args.out, args.runs, args.seed, args.tuned_runs, args.tuned,
+                               args.vehicle, args.readme, progress=True,
+                               range_runs=args.range_runs, executor=ex)
     print(path)
     return 0
 
 
 def _tune(args):
     from quad_fntsmc.evaluation import tune
-    return tune.main_cli(args)
+    with _executor(args) as ex:
+        return tune.main_cli(args, executor=ex)
+
+
+def _add_cluster(p):
+    p.add_argument('--cluster', metavar='SPEC',
+                   help='fly the runs on Dask: tcp://HOST:8786 (a running `dask scheduler`) or '
+                        'local:N (N local worker processes); needs the cluster extra '
+                        '(docs/cluster.md)')
+    p.add_argument('--cluster-timeout', type=float, default=10.0, metavar='S',
+                   help='seconds to reach the scheduler and see a worker (default 10)')
 
 
 def _launch(argv):
@@ -124,10 +147,13 @@ def build_parser():
                    help='a run with a larger position RMSE counts as failed (default 0.5 m)')
     p.add_argument('--vehicle', metavar='FILE.yaml', help='fly this vehicle (nominal model)')
     p.add_argument('--gains', metavar='FILE.yaml', help='tuned gains (quad-fntsmc tune output)')
-    p.add_argument('--chunk', type=int, default=100, help='vehicles per batch call')
+    p.add_argument('--chunk', type=int, default=None,
+                   help='vehicles per batch call (default 100 in-process; on a cluster sized to '
+                        'its workers)')
     p.add_argument('--plot', metavar='FILE.png')
     p.add_argument('--json', action='store_true', help='print one JSON object')
     p.add_argument('--no-progress', action='store_true')
+    _add_cluster(p)
     p = sub.add_parser('report', help='regenerate docs/results.md and its figures')
     p.add_argument('--out', default='docs/results', help='figure folder; markdown = OUT.md')
     p.add_argument('--runs', type=int, default=1000, help='Monte Carlo runs (figure8_wind)')
@@ -139,6 +165,7 @@ def build_parser():
     p.add_argument('--readme', metavar='README.md', help='default: the repository README.md')
     p.add_argument('--range-runs', type=int, default=300,
                    help='vehicles of the vehicle-range Monte Carlo (25 g - 5 kg)')
+    _add_cluster(p)
     p = sub.add_parser('tune', help='search controller gains with the batched simulator')
     p.add_argument('--controller', default='fntsmc_rbfnn')
     p.add_argument('--scenarios', default='figure8_wind,helix_disturbed,step')
@@ -154,6 +181,7 @@ def build_parser():
     p.add_argument('--out', default='gains.yaml', help='ROS 2 params file to write')
     p.add_argument('--json', action='store_true', help='print one JSON object')
     p.add_argument('--no-progress', action='store_true')
+    _add_cluster(p)
     return parser
 
 

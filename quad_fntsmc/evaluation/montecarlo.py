@@ -23,7 +23,6 @@ above ``sim.DIVERGE_M``) or its position RMSE exceeds ``fail_rmse`` (default
 """
 
 import math
-import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -32,6 +31,7 @@ from quad_fntsmc.core import sim
 from quad_fntsmc.core.controllers import CONTROLLER_NAMES, KIND, make_controller
 from quad_fntsmc.core.scenarios import get_scenario
 from quad_fntsmc.errors import ConfigError
+from quad_fntsmc.evaluation.executor import INPROCESS_CHUNK, Batch, InProcess
 
 FAIL_RMSE_M = 0.5
 """Default position RMSE [m] above which a completed run counts as a failure."""
@@ -39,7 +39,8 @@ DEFAULT_MASS_ERROR = 0.1
 DEFAULT_INERTIA_ERROR = 0.1
 GUST_PER_WIND = 0.25
 """Turbulence rms per m/s of sampled mean wind (lower bound; the scenario's rms if larger)."""
-DEFAULT_CHUNK = 100
+DEFAULT_CHUNK = INPROCESS_CHUNK
+"""Runs per chunk in-process (on a cluster the default is sized to its workers)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -153,17 +154,10 @@ def sample_runs(scenario, runs, seed=0, mass_error=DEFAULT_MASS_ERROR,
 
 
 # ---------------------------------------------------------------------------------------------
-def fly_batch(scenario, controller, vehicles, disturbances, seeds, gains=None,
-              chunk=DEFAULT_CHUNK, progress=None):
-    """Fly one run per entry of ``vehicles`` / ``disturbances`` / ``seeds`` (true plant, wind,
-    noise seed) with ``controller`` on ``scenario``'s nominal model and reference.
-
-    ``gains``: None (defaults), one mapping for every run, or a list with one mapping per run
-    (e.g. a population of candidates in tuning; equal objects share one validated controller).
-    Runs are integrated ``chunk`` at a time by ``sim.simulate_batch``; ``progress`` (e.g. a tqdm
-    bar) gets ``update(k)`` after each chunk. Returns ``(metrics, wall_time_s)`` as
-    ``sim.run_batch`` does; raises ConfigError for invalid gains.
-    """
+def prepare_batch(scenario, controller, vehicles, disturbances, seeds, gains=None):
+    """The :class:`..executor.Batch` of one run per entry of ``vehicles`` / ``disturbances`` /
+    ``seeds`` (true plant, wind, noise seed) with ``controller`` on ``scenario``'s nominal model
+    and reference; ``gains`` as :func:`fly_batch`. Raises ConfigError for invalid input."""
     n = len(vehicles)
     if not (len(disturbances) == n and len(seeds) == n):
         msg = 'fly_batch: vehicles, disturbances and seeds must have the same length'
@@ -193,36 +187,51 @@ def fly_batch(scenario, controller, vehicles, disturbances, seeds, gains=None,
         pp.append(cache[key][0])
         ap.append(cache[key][1])
     pmem, amem = cache[id(per_run[0])][2], cache[id(per_run[0])][3]
-    x = np.stack([sim.initial_state_array(scenario.initial_state, v) for v in vehicles])
-    veh = np.stack([v.as_array() for v in vehicles])
-    dist = np.stack([d.as_array() for d in disturbances])
-    noise = np.tile(scenario.noise.as_array(), (n, 1))
-    seeds = np.asarray(seeds, dtype=np.int64)
-    pp, ap = np.stack(pp), np.stack(ap)
-    acc = np.zeros((n, sim.ACC_SIZE))
-    kind = KIND[controller]
-    chunk = max(int(chunk or n), 1)
-    wall = 0.0
-    for a in range(0, n, chunk):
-        b = min(a + chunk, n)
-        acc_c = np.zeros((b - a, sim.ACC_SIZE))
-        t0 = time.perf_counter()
-        sim.simulate_batch(kind, np.ascontiguousarray(x[a:b]), np.ascontiguousarray(veh[a:b]),
-                           np.ascontiguousarray(dist[a:b]), np.ascontiguousarray(noise[a:b]),
-                           np.ascontiguousarray(seeds[a:b]), np.ascontiguousarray(pp[a:b]),
-                           np.zeros((b - a, pmem)), np.ascontiguousarray(ap[a:b]),
-                           np.zeros((b - a, amem)), ref_table, dt_phys, ctrl_every, pos_every,
-                           scenario.metric_start, acc_c)
-        wall += time.perf_counter() - t0
-        acc[a:b] = acc_c
-        if progress is not None:
-            progress.update(b - a)
+    return Batch(
+        kind=KIND[controller], ref_table=ref_table, dt_phys=dt_phys, ctrl_every=ctrl_every,
+        pos_every=pos_every, metric_start=scenario.metric_start, pos_mem=pmem, att_mem=amem,
+        x=np.stack([sim.initial_state_array(scenario.initial_state, v) for v in vehicles]),
+        veh=np.stack([v.as_array() for v in vehicles]),
+        dist=np.stack([d.as_array() for d in disturbances]),
+        noise=np.tile(scenario.noise.as_array(), (n, 1)),
+        seeds=np.asarray(seeds, dtype=np.int64), pos_params=np.stack(pp),
+        att_params=np.stack(ap))
+
+
+def figures(batch, acc):
+    """The figure dicts (``sim.METRIC_KEYS`` + ``sim_time_s``) of a batch's acc rows."""
+    dt_ctrl = batch.dt_phys * batch.ctrl_every
     out = []
-    for i in range(n):
+    for i in range(acc.shape[0]):
         m = sim.figures_from_acc(acc[i], dt_ctrl)
         m['sim_time_s'] = float(acc[i, sim.A_T_END])
         out.append(m)
-    return out, wall
+    return out
+
+
+def fly_batches(batches, chunk=None, progress=None, executor=None):
+    """Fly several :func:`prepare_batch` batches together (on a cluster: all in flight at
+    once); returns ``(list of metrics lists, wall_time_s)``."""
+    ex = executor if executor is not None else InProcess()
+    accs, wall = ex.run(batches, chunk, progress)
+    return [figures(b, a) for b, a in zip(batches, accs)], wall
+
+
+def fly_batch(scenario, controller, vehicles, disturbances, seeds, gains=None,
+              chunk=None, progress=None, executor=None):
+    """Fly one run per entry of ``vehicles`` / ``disturbances`` / ``seeds`` (true plant, wind,
+    noise seed) with ``controller`` on ``scenario``'s nominal model and reference.
+
+    ``gains``: None (defaults), one mapping for every run, or a list with one mapping per run
+    (e.g. a population of candidates in tuning; equal objects share one validated controller).
+    Runs are integrated ``chunk`` at a time (None: the executor's choice, 100 in-process) by
+    ``executor`` (None: in-process, ``sim.simulate_batch``; see :mod:`.executor`); ``progress``
+    (e.g. a tqdm bar) gets ``update(k)`` after each chunk. Returns ``(metrics, wall_time_s)`` as
+    ``sim.run_batch`` does; raises ConfigError for invalid gains.
+    """
+    batch = prepare_batch(scenario, controller, vehicles, disturbances, seeds, gains)
+    metrics, wall = fly_batches([batch], chunk, progress, executor)
+    return metrics[0], wall
 
 
 def vehicle_steps(metrics, physics_rate_hz):
@@ -314,12 +323,14 @@ def parse_controllers(text):
 
 def run_montecarlo(scenario, controllers, runs, seed=0, mass_error=DEFAULT_MASS_ERROR,
                    inertia_error=DEFAULT_INERTIA_ERROR, wind=None, gains=None,
-                   fail_rmse=FAIL_RMSE_M, chunk=DEFAULT_CHUNK, progress=False, vehicle=None):
+                   fail_rmse=FAIL_RMSE_M, chunk=None, progress=False, vehicle=None,
+                   executor=None):
     """Sample once, fly every controller on the same samples, summarise.
 
     ``controllers``: a name, a list of names or ``'a,b'``; ``gains``: optional mapping
     controller name -> gains; ``vehicle``: optional VehicleParams to :func:`retarget` the
-    scenario to; ``progress``: show a tqdm bar (stderr).
+    scenario to; ``progress``: show a tqdm bar (stderr); ``chunk``/``executor``: as
+    :func:`fly_batch` (a cluster, :mod:`.executor`).
     """
     if isinstance(scenario, str):
         scenario = get_scenario(scenario)
@@ -338,7 +349,8 @@ def run_montecarlo(scenario, controllers, runs, seed=0, mass_error=DEFAULT_MASS_
             if bar is not None:
                 bar.set_postfix_str(name)
             m, w = fly_batch(scenario, name, samples.vehicles, samples.disturbances,
-                             list(samples.noise_seed), (gains or {}).get(name), chunk, bar)
+                             list(samples.noise_seed), (gains or {}).get(name), chunk, bar,
+                             executor)
             metrics[name], wall[name] = m, w
             steps[name] = vehicle_steps(m, scenario.physics_rate_hz)
             summary[name] = summarise(m, fail_rmse)

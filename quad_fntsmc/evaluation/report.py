@@ -227,10 +227,12 @@ def chattering_figure(path, scenario='helix_noise', window=(20.0, 21.0)):
 
 
 # ---------------------------------------------------------------------------------------------
-def tuned_comparison(tuned_path, vehicle_path, runs, seed=TUNED_EVAL_SEED, plot=None):
+def tuned_comparison(tuned_path, vehicle_path, runs, seed=TUNED_EVAL_SEED, plot=None,
+                     executor=None):
     """Default vs tuned gains on the tuning scenarios for the file's vehicle (held-out seeds).
 
-    Returns ``(rows, header_info)`` or None if a file is missing.
+    Returns ``(rows, header_info)`` or None if a file is missing; ``executor``: where the runs
+    fly (None: in-process; ``evaluation.executor``).
     """
     tuned_path, vehicle_path = Path(tuned_path), Path(vehicle_path)
     if not (tuned_path.is_file() and vehicle_path.is_file()):
@@ -247,9 +249,9 @@ def tuned_comparison(tuned_path, vehicle_path, runs, seed=TUNED_EVAL_SEED, plot=
     results = {}
     for s in scen:
         res = mc.run_montecarlo(s, [controller], runs, seed, vehicle=vehicle,
-                                gains={controller: None})
+                                gains={controller: None}, executor=executor)
         res_t = mc.run_montecarlo(s, [controller], runs, seed, vehicle=vehicle,
-                                  gains={controller: gains})
+                                  gains={controller: gains}, executor=executor)
         results[s] = (res, res_t)
         for label, r in (('default', res), ('tuned', res_t)):
             sm = r.summary[controller]
@@ -301,7 +303,7 @@ def replace_readme(readme, text):
 
 def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
              tuned=None, vehicle=None, readme=None, duration=None, progress=True,
-             finite_dt=1e-4, range_runs=300):
+             finite_dt=1e-4, range_runs=300, executor=None):
     """Write ``<out>.md`` and the PNGs in ``out/``; returns the markdown path.
 
     ``runs``: Monte Carlo runs on figure8_wind per controller; ``tuned_runs``: held-out runs
@@ -310,7 +312,8 @@ def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
     ``readme``: README to update between the markers (default the repository's README.md);
     ``duration``: shorten every nominal scenario run (tests); ``range_runs``: samples of the
     vehicle-range Monte Carlo (``evaluation.vehicle_range``), each flown by fntsmc_rbfnn, pid
-    and se3.
+    and se3; ``executor``: where the Monte Carlo runs fly (None: in-process;
+    ``evaluation.executor``, e.g. a Dask cluster).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -339,7 +342,8 @@ def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
               t_tv, '']
 
     note(f'Monte Carlo {MC_SCENARIO} x {runs}')
-    res = mc.run_montecarlo(MC_SCENARIO, list(CONTROLLER_NAMES), runs, seed, progress=progress)
+    res = mc.run_montecarlo(MC_SCENARIO, list(CONTROLLER_NAMES), runs, seed, progress=progress,
+                            executor=executor)
     mc_png = out / f'mc_{MC_SCENARIO}.png'
     mc.plot_distributions(res, mc_png)
     sm = res.samples.description()
@@ -425,7 +429,8 @@ def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
     tc = None
     if tuned_runs > 0:
         note('tuned vs default')
-        tc = tuned_comparison(tuned, vehicle, tuned_runs, plot=out / 'tuned_vs_default.png')
+        tc = tuned_comparison(tuned, vehicle, tuned_runs, plot=out / 'tuned_vs_default.png',
+                              executor=executor)
     parts += ['## Tuned gains', '']
     if tc is None:
         parts += [f'(skipped: {tuned.name} / {vehicle.name} not found or --tuned-runs 0)', '']

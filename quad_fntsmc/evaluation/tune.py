@@ -230,7 +230,8 @@ class TuningProblem:
     Attributes:
         controller: controller name; scenarios: Scenario objects (already retargeted);
         samples: one :class:`..montecarlo.Samples` per scenario (shared by every candidate);
-        fail_rmse [m], chatter_weight [m s]; chunk: batch chunk size.
+        fail_rmse [m], chatter_weight [m s]; chunk: runs per chunk (None: the executor's
+        choice); executor: where the runs fly (None: in-process; ``evaluation.executor``).
     """
 
     controller: str
@@ -239,6 +240,7 @@ class TuningProblem:
     fail_rmse: float = mc.FAIL_RMSE_M
     chatter_weight: float = CHATTER_WEIGHT
     chunk: int = 400
+    executor: object = None
     evaluations: int = 0
     history: list = field(default_factory=list)
 
@@ -252,6 +254,7 @@ class TuningProblem:
             except ConfigError:
                 pass
         per = {i: [] for i, _ in valid}
+        batches = []
         for sc, smp in zip(self.scenarios, self.samples):
             if not valid:
                 break
@@ -260,9 +263,13 @@ class TuningProblem:
             veh = smp.vehicles * len(valid)
             dist = smp.disturbances * len(valid)
             seeds = list(smp.noise_seed) * len(valid)
-            metrics, _ = mc.fly_batch(sc, self.controller, veh, dist, seeds, gains, self.chunk)
-            for k, (i, _) in enumerate(valid):
-                per[i].append(metrics[k * r:(k + 1) * r])
+            batches.append(mc.prepare_batch(sc, self.controller, veh, dist, seeds, gains))
+        if batches:      # every scenario's runs in one go (on a cluster: all chunks in flight)
+            flown, _ = mc.fly_batches(batches, self.chunk, executor=self.executor)
+            for smp, metrics in zip(self.samples, flown):
+                r = smp.runs
+                for k, (i, _) in enumerate(valid):
+                    per[i].append(metrics[k * r:(k + 1) * r])
         parts_of = {}
         for i, _ in valid:
             costs[i], parts_of[i] = cost_from_metrics(per[i], self.scenarios, self.fail_rmse,
@@ -281,9 +288,11 @@ class TuningProblem:
 
 def make_problem(controller, scenarios=DEFAULT_SCENARIOS, vehicle=None, samples=6, seed=0,
                  mass_error=mc.DEFAULT_MASS_ERROR, inertia_error=mc.DEFAULT_INERTIA_ERROR,
-                 wind=None, duration=None, fail_rmse=mc.FAIL_RMSE_M):
+                 wind=None, duration=None, fail_rmse=mc.FAIL_RMSE_M, executor=None):
     """A TuningProblem: each scenario (name or Scenario), retargeted to ``vehicle`` if given,
-    with ``samples`` sampled runs (seed ``seed``); ``duration`` overrides every scenario's."""
+    with ``samples`` sampled runs (seed ``seed``); ``duration`` overrides every scenario's;
+    ``executor``: where the runs fly (None: in-process; on a cluster the chunks are sized to
+    its workers)."""
     scs = []
     for s in scenarios:
         sc = get_scenario(s) if isinstance(s, str) else s
@@ -295,7 +304,8 @@ def make_problem(controller, scenarios=DEFAULT_SCENARIOS, vehicle=None, samples=
         scs.append(sc)
     smp = [mc.sample_runs(sc, samples, seed + 1000 * k, mass_error, inertia_error, wind)
            for k, sc in enumerate(scs)]
-    return TuningProblem(controller, scs, smp, fail_rmse)
+    chunk = 400 if executor is None or isinstance(executor, mc.InProcess) else None
+    return TuningProblem(controller, scs, smp, fail_rmse, chunk=chunk, executor=executor)
 
 
 @dataclass
@@ -495,15 +505,17 @@ def default_gains(controller):
     return validate_controller_gains(controller, load_default_gains(controller))
 
 
-def main_cli(args):
-    """``quad-fntsmc tune`` (argparse namespace from ``cli.build_parser``); returns exit code."""
+def main_cli(args, executor=None):
+    """``quad-fntsmc tune`` (argparse namespace from ``cli.build_parser``); returns exit code.
+    ``executor``: where the runs fly (``evaluation.executor``; None: in-process)."""
     import json
     import sys
     vehicle = load_vehicle(args.vehicle) if args.vehicle else None
     scen = [s.strip() for s in args.scenarios.split(',') if s.strip()]
     start = load_tuned(args.start, args.controller) if args.start else None
     problem = make_problem(args.controller, scen, vehicle, args.samples, args.seed,
-                           args.mass_error, args.inertia_error, args.wind, args.duration)
+                           args.mass_error, args.inertia_error, args.wind, args.duration,
+                           executor=executor)
     if not args.json:
         runs = sum(s.runs for s in problem.samples)
         print(f'tune {args.controller}: {len(scen)} scenarios x {args.samples} samples = {runs} '

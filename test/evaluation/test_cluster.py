@@ -1,0 +1,252 @@
+"""Monte Carlo and tuning on Dask (issue 13): ``local:2`` gives exactly the in-process rows and
+the same tuned gains, a worker killed mid-run loses nothing, Ctrl-C leaves no task behind, and
+bad input (no dask, an unreachable scheduler, workers with other code) is refused.
+
+One LocalCluster of two one-thread worker processes is shared by the module (``cluster``).
+"""
+
+import json
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+
+import pytest
+
+from quad_fntsmc import cli
+from quad_fntsmc.core.scenarios import get_scenario
+from quad_fntsmc.errors import ConfigError
+from quad_fntsmc.evaluation import executor as ex
+from quad_fntsmc.evaluation import montecarlo as mc
+from quad_fntsmc.evaluation import tune as tn
+
+SHORT = get_scenario('figure8_wind').with_(duration=4.0, metric_start=1.0)
+LONG = get_scenario('figure8_wind').with_(duration=12.0, metric_start=2.0)
+"""~12k physics steps per run: a chunk of 16 runs takes about a second on one core."""
+
+
+def _dask():
+    try:
+        import distributed
+    except ImportError as exc:
+        if os.environ.get('CI'):
+            pytest.fail(f'CI must install the cluster extra (scripts/setup.sh): {exc}')
+        pytest.skip(f'dask.distributed not installed ({exc}); pip install .[cluster]')
+    return distributed
+
+
+@pytest.fixture(scope='module')
+def cluster():
+    """A DaskExecutor on ``local:2`` for the whole module."""
+    _dask()
+    import cloudpickle
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])    # helpers run on workers
+    with ex.DaskExecutor('local:2', timeout_s=60.0) as e:
+        yield e
+
+
+def _set_attr(module, name, value):
+    """On a worker: ``module.name = value``; returns the old value."""
+    import importlib
+    mod = importlib.import_module(module)
+    old = getattr(mod, name)
+    setattr(mod, name, value)
+    return old
+
+
+def _executing(dask_worker):
+    return [str(ts.key) for ts in dask_worker.state.executing]
+
+
+def _scheduler_keys(dask_scheduler):
+    return [str(k) for k in dask_scheduler.tasks]
+
+
+def _ours(keys):
+    return [k for k in keys if k.startswith(('fly_chunk-', 'batch-'))]
+
+
+def _wait_idle(client, timeout_s):
+    """Seconds until the scheduler holds none of our tasks and no worker executes one."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        sched = _ours(client.run_on_scheduler(_scheduler_keys))
+        running = [k for keys in client.run(_executing).values() for k in _ours(keys)]
+        if not sched and not running:
+            return time.monotonic() - t0
+        time.sleep(0.1)
+    msg = f'still busy after {timeout_s} s: scheduler {sched}, workers {running}'
+    raise AssertionError(msg)
+
+
+# ---------------------------------------------------------------------------------------------
+def test_local2_montecarlo_equals_in_process_row_for_row(cluster):
+    names = ['fntsmc_rbfnn', 'pid', 'se3']
+    local = mc.run_montecarlo(SHORT, names, 21, seed=5, chunk=100)
+    for chunk in (None, 4, 21):
+        dist = mc.run_montecarlo(SHORT, names, 21, seed=5, chunk=chunk, executor=cluster)
+        for name in names:
+            assert len(dist.metrics[name]) == 21
+            assert dist.metrics[name] == local.metrics[name], (name, chunk)   # exact
+            assert json.dumps(dist.summary[name]) == json.dumps(local.summary[name])
+    assert cluster.default_chunk(21) == ex.MIN_CHUNK        # 21 runs, 2 threads: 3 chunks
+    assert cluster.default_chunk(10_000) == 500 and cluster.default_chunk(2000) == 250
+
+
+def test_cli_montecarlo_on_a_running_scheduler_prints_the_in_process_json(cluster, capsys):
+    args = ['montecarlo', '--scenario', 'hover', '--controller', 'se3,pid', '--runs', '5',
+            '--seed', '4', '--wind', '2', '--json', '--no-progress']
+    assert cli.main(args) == 0
+    local = json.loads(capsys.readouterr().out)
+    address = cluster.client.scheduler.address
+    assert address.startswith('tcp://')
+    assert cli.main(args + ['--cluster', address]) == 0
+    dist = json.loads(capsys.readouterr().out)
+    assert dist['controllers'] == local['controllers']
+    assert dist['sampling'] == local['sampling']
+
+
+def test_seeded_tune_on_local2_finds_the_same_gains(cluster):
+    def run(executor):
+        problem = tn.make_problem('pid', ['step'], samples=3, seed=3, duration=4.0,
+                                  executor=executor)
+        return problem, tn.tune(problem, budget=12, seed=1)
+
+    p_local, local = run(None)
+    p_dist, dist = run(cluster)
+    assert p_local.chunk == 400 and p_dist.chunk is None       # sized to the workers
+    assert dist.evaluations == local.evaluations == 12
+    assert dist.best_cost == local.best_cost
+    assert dist.best_gains == local.best_gains
+    assert [h[1] for h in dist.history] == [h[1] for h in local.history]
+
+
+def test_a_worker_killed_mid_run_gives_the_complete_result(cluster):
+    """SIGKILL the worker process executing a chunk once the first chunk is back: its chunk is
+    re-run (the nanny restarts the worker), every run is there once, equal to in-process."""
+    client = cluster.client
+    samples = mc.sample_runs(LONG, 128, seed=8)
+    args = (LONG, 'fntsmc_rbfnn', samples.vehicles, samples.disturbances,
+            list(samples.noise_seed))
+    local, _ = mc.fly_batch(*args)
+    pids = client.run(os.getpid)
+    killed = []
+
+    class KillOnce:
+        done = 0
+
+        def update(self, k):
+            self.done += k
+            if killed:
+                return
+            for worker, keys in client.run(_executing).items():
+                if _ours(keys):
+                    os.kill(pids[worker], signal.SIGKILL)
+                    killed.append((worker, pids[worker], keys))
+                    return
+
+    bar = KillOnce()
+    dist, _ = mc.fly_batch(*args, chunk=16, progress=bar, executor=cluster)
+    assert killed, 'no chunk was running when a chunk came back: nothing was killed'
+    worker, pid, keys = killed[0]
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)                        # that process is gone
+    assert bar.done == 128                     # every chunk counted once
+    assert len(dist) == 128
+    assert dist == local
+    client.wait_for_workers(2, timeout=60)     # the nanny's new worker, for the next tests
+    assert pid not in client.run(os.getpid).values()
+
+
+def test_ctrl_c_cancels_every_future_and_leaves_no_worker_busy(cluster):
+    client = cluster.client
+    samples = mc.sample_runs(LONG, 320, seed=9)
+    first, stop = threading.Event(), threading.Event()
+
+    class Bar:
+        def update(self, k):
+            first.set()
+
+    def interrupt():
+        if first.wait(60) and not stop.is_set():
+            os.kill(os.getpid(), signal.SIGINT)      # Ctrl-C while the client waits
+
+    threading.Thread(target=interrupt, daemon=True).start()
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            mc.fly_batch(LONG, 'pid', samples.vehicles, samples.disturbances,
+                         list(samples.noise_seed), chunk=16, progress=Bar(), executor=cluster)
+    finally:
+        stop.set()
+    assert first.is_set()
+    elapsed = time.monotonic() - t0
+    # the 20 chunks would take ~10 s on two workers; the running ones end, none start
+    idle = _wait_idle(client, timeout_s=15.0)
+    assert elapsed + idle < 15.0
+
+
+# ---------------------------------------------------------------------------------------------
+def test_workers_with_other_code_are_refused_at_connect_and_per_chunk(cluster):
+    client = cluster.client
+    address = client.scheduler.address
+    worker = sorted(client.nthreads())[0]
+    for module, name, value, field in (('quad_fntsmc', '__version__', '9.9.9', 'quad_fntsmc'),
+                                       ('quad_fntsmc.evaluation.executor', '_CORE_DIGEST',
+                                        'deadbeefdeadbeef', 'core_sources')):
+        old = client.run(_set_attr, module, name, value, workers=[worker])[worker]
+        try:
+            with pytest.raises(ConfigError, match=f"1 of 2 workers.*{worker}: {field} "
+                                                  f"'{value}' \\(client: "):
+                ex.DaskExecutor(address, timeout_s=10.0)
+            # a worker that changed after the connect check fails the run, never mixes
+            with pytest.raises(ConfigError, match=f"runs other code: {field} '{value}'"):
+                mc.fly_batch(SHORT, 'pid', [SHORT.vehicle] * 8, [SHORT.disturbance] * 8,
+                             list(range(8)), chunk=1, executor=cluster)
+        finally:
+            client.run(_set_attr, module, name, old, workers=[worker])
+        _wait_idle(client, timeout_s=10.0)
+    cluster.check_workers()                    # restored
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def test_unreachable_scheduler_fails_within_its_timeout_writing_nothing(tmp_path, capsys):
+    _dask()
+    png, out = tmp_path / 'mc.png', tmp_path / 'gains.yaml'
+    address = f'tcp://127.0.0.1:{_free_port()}'
+    t0 = time.monotonic()
+    rc = cli.main(['montecarlo', '--scenario', 'hover', '--runs', '2', '--json', '--plot',
+                   str(png), '--cluster', address, '--cluster-timeout', '2'])
+    elapsed = time.monotonic() - t0
+    cap = capsys.readouterr()
+    assert rc == 2 and cap.out == ''
+    assert f'--cluster {address}: no Dask scheduler answered within 2 s' in cap.err
+    assert elapsed < 8.0
+    rc = cli.main(['tune', '--controller', 'pid', '--scenarios', 'hover', '--budget', '6',
+                   '--samples', '1', '--duration', '2', '--out', str(out), '--no-progress',
+                   '--cluster', address, '--cluster-timeout', '1'])
+    assert rc == 2 and 'no Dask scheduler answered within 1 s' in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_without_dask_cluster_is_refused_with_the_install_hint(monkeypatch):
+    monkeypatch.setitem(sys.modules, 'distributed', None)      # import distributed fails
+    with pytest.raises(ConfigError, match=r"--cluster needs Dask .*pip install "
+                                          r"'quad_fntsmc\[cluster\]'"):
+        ex.connect('local:2')
+    assert isinstance(ex.connect(None), ex.InProcess)
+
+
+@pytest.mark.parametrize('spec', ['local:0', 'local:x', '10.0.0.5:8786', 'http://x:8786', 'tcp://'])
+def test_bad_cluster_specs_are_refused(spec):
+    with pytest.raises(ConfigError, match='--cluster'):
+        ex.parse_cluster(spec)
+    assert ex.parse_cluster('local:3') == ('local', 3)
+    assert ex.parse_cluster('tcp://10.0.0.5:8786') == ('tcp', 'tcp://10.0.0.5:8786')
