@@ -269,6 +269,9 @@ class DaskExecutor:
         self.timeout_s = float(timeout_s)
         self.cluster = None
         self.client = None
+        self.last_run = None
+        """Figures of the last :meth:`run`: chunks, wall_s, kernel_s (summed over the workers'
+        chunks: the flying itself), threads."""
         self._as_completed = distributed.as_completed
         self._killed = distributed.KilledWorker
         try:
@@ -330,6 +333,7 @@ class DaskExecutor:
         accs = [np.zeros((b.runs, sim.ACC_SIZE)) for b in batches]
         filled = [np.zeros(b.runs, dtype=bool) for b in batches]
         futures, where = [], {}
+        kernel_s = 0.0
         t0 = time.perf_counter()
         try:
             for j, batch in enumerate(batches):
@@ -343,7 +347,7 @@ class DaskExecutor:
             for f in self._as_completed([f for f in futures if f.key in where]):
                 j, a, b = where[f.key]
                 try:
-                    acc, _ = f.result()
+                    acc, k_s = f.result()
                 except self._killed as exc:
                     msg = (f'--cluster {self.spec}: chunk of runs {a}-{b - 1} killed its '
                            f'workers too often ({exc}); see the workers\' logs')
@@ -353,6 +357,7 @@ class DaskExecutor:
                     raise LinkError(msg)
                 accs[j][a:b] = acc
                 filled[j][a:b] = True
+                kernel_s += k_s
                 if progress is not None:
                     progress.update(b - a)
         except BaseException:
@@ -362,6 +367,8 @@ class DaskExecutor:
         if not all(f.all() for f in filled):
             msg = f'--cluster {self.spec}: results missing for some runs'
             raise LinkError(msg)
+        self.last_run = {'chunks': len(where), 'wall_s': wall, 'kernel_s': kernel_s,
+                         'threads': self.threads}
         return accs, wall
 
     def close(self):

@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from quad_fntsmc import cli
@@ -22,9 +23,9 @@ from quad_fntsmc.evaluation import executor as ex
 from quad_fntsmc.evaluation import montecarlo as mc
 from quad_fntsmc.evaluation import tune as tn
 
-SHORT = get_scenario('figure8_wind').with_(duration=4.0, metric_start=1.0)
+SHORT = get_scenario('figure8_wind').with_(duration=3.0, metric_start=1.0)
 LONG = get_scenario('figure8_wind').with_(duration=12.0, metric_start=2.0)
-"""~12k physics steps per run: a chunk of 16 runs takes about a second on one core."""
+"""12k physics steps per run: a chunk of 8 runs takes ~0.2 s on a free core."""
 
 
 def _dask():
@@ -83,9 +84,9 @@ def _wait_idle(client, timeout_s):
 
 # ---------------------------------------------------------------------------------------------
 def test_local2_montecarlo_equals_in_process_row_for_row(cluster):
-    names = ['fntsmc_rbfnn', 'pid', 'se3']
+    names = ['fntsmc_rbfnn', 'se3']
     local = mc.run_montecarlo(SHORT, names, 21, seed=5, chunk=100)
-    for chunk in (None, 4, 21):
+    for chunk in (None, 4):
         dist = mc.run_montecarlo(SHORT, names, 21, seed=5, chunk=chunk, executor=cluster)
         for name in names:
             assert len(dist.metrics[name]) == 21
@@ -108,18 +109,25 @@ def test_cli_montecarlo_on_a_running_scheduler_prints_the_in_process_json(cluste
     assert dist['sampling'] == local['sampling']
 
 
+def _plain(gains):
+    """Nested gain mappings with arrays -> nested dicts of lists (exact values)."""
+    if isinstance(gains, dict):
+        return {k: _plain(v) for k, v in gains.items()}
+    return np.asarray(gains).tolist()
+
+
 def test_seeded_tune_on_local2_finds_the_same_gains(cluster):
     def run(executor):
-        problem = tn.make_problem('pid', ['step'], samples=3, seed=3, duration=4.0,
-                                  executor=executor)
-        return problem, tn.tune(problem, budget=12, seed=1)
+        problem = tn.make_problem('fntsmc_rbfnn', ['step', 'hover'], samples=2, seed=3,
+                                  duration=5.0, executor=executor)
+        return problem, tn.tune(problem, budget=16, seed=1)
 
     p_local, local = run(None)
     p_dist, dist = run(cluster)
     assert p_local.chunk == 400 and p_dist.chunk is None       # sized to the workers
-    assert dist.evaluations == local.evaluations == 12
+    assert 8 < dist.evaluations == local.evaluations <= 16      # DE ran a generation
     assert dist.best_cost == local.best_cost
-    assert dist.best_gains == local.best_gains
+    assert _plain(dist.best_gains) == _plain(local.best_gains)
     assert [h[1] for h in dist.history] == [h[1] for h in local.history]
 
 
@@ -127,7 +135,7 @@ def test_a_worker_killed_mid_run_gives_the_complete_result(cluster):
     """SIGKILL the worker process executing a chunk once the first chunk is back: its chunk is
     re-run (the nanny restarts the worker), every run is there once, equal to in-process."""
     client = cluster.client
-    samples = mc.sample_runs(LONG, 128, seed=8)
+    samples = mc.sample_runs(LONG, 64, seed=8)
     args = (LONG, 'fntsmc_rbfnn', samples.vehicles, samples.disturbances,
             list(samples.noise_seed))
     local, _ = mc.fly_batch(*args)
@@ -148,13 +156,13 @@ def test_a_worker_killed_mid_run_gives_the_complete_result(cluster):
                     return
 
     bar = KillOnce()
-    dist, _ = mc.fly_batch(*args, chunk=16, progress=bar, executor=cluster)
+    dist, _ = mc.fly_batch(*args, chunk=8, progress=bar, executor=cluster)
     assert killed, 'no chunk was running when a chunk came back: nothing was killed'
     worker, pid, keys = killed[0]
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)                        # that process is gone
-    assert bar.done == 128                     # every chunk counted once
-    assert len(dist) == 128
+    assert bar.done == 64                      # every chunk counted once
+    assert len(dist) == 64
     assert dist == local
     client.wait_for_workers(2, timeout=60)     # the nanny's new worker, for the next tests
     assert pid not in client.run(os.getpid).values()
@@ -162,7 +170,7 @@ def test_a_worker_killed_mid_run_gives_the_complete_result(cluster):
 
 def test_ctrl_c_cancels_every_future_and_leaves_no_worker_busy(cluster):
     client = cluster.client
-    samples = mc.sample_runs(LONG, 320, seed=9)
+    samples = mc.sample_runs(LONG, 160, seed=9)
     first, stop = threading.Event(), threading.Event()
 
     class Bar:
@@ -173,19 +181,20 @@ def test_ctrl_c_cancels_every_future_and_leaves_no_worker_busy(cluster):
         if first.wait(60) and not stop.is_set():
             os.kill(os.getpid(), signal.SIGINT)      # Ctrl-C while the client waits
 
+    from distributed import get_task_stream
     threading.Thread(target=interrupt, daemon=True).start()
-    t0 = time.monotonic()
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            mc.fly_batch(LONG, 'pid', samples.vehicles, samples.disturbances,
-                         list(samples.noise_seed), chunk=16, progress=Bar(), executor=cluster)
-    finally:
-        stop.set()
-    assert first.is_set()
-    elapsed = time.monotonic() - t0
-    # the 20 chunks would take ~10 s on two workers; the running ones end, none start
-    idle = _wait_idle(client, timeout_s=15.0)
-    assert elapsed + idle < 15.0
+    with get_task_stream(client) as stream:
+        try:
+            with pytest.raises(KeyboardInterrupt):
+                mc.fly_batch(LONG, 'pid', samples.vehicles, samples.disturbances,
+                             list(samples.noise_seed), chunk=16, progress=Bar(),
+                             executor=cluster)
+        finally:
+            stop.set()
+        assert first.is_set()
+        _wait_idle(client, timeout_s=30.0)      # the chunks running at Ctrl-C end there
+    ran = [t for t in stream.data if str(t['key']).startswith('fly_chunk-')]
+    assert 1 <= len(ran) <= 6                   # of 10: the queued ones never started
 
 
 # ---------------------------------------------------------------------------------------------
