@@ -23,14 +23,15 @@ Failure and interruption on a cluster: the scheduler keeps each chunk's task (it
 included) until its result is back, so a chunk whose worker dies is run again elsewhere (at most
 ``distributed.scheduler.allowed-failures`` times, then :class:`~quad_fntsmc.errors.LinkError`);
 each result fills its own rows once. Any exception in the client (Ctrl-C included) cancels every
-future of the call before it propagates; a chunk already running on a worker ends there (a
-compiled loop cannot be interrupted), queued ones never start.
+future of the call before it propagates; queued chunks never start, and a running one stops
+before its next row (the worker checks its own task state between rows: one flight, tens of ms).
 
-Version check: at connect time every worker's ``quad_fntsmc.__version__`` and digest of the
-core sources (the key of numba's cache folder, ``core.jitcache``) must equal the client's, or
-the connection is refused (:class:`~quad_fntsmc.errors.ConfigError` naming the workers and both
-values); every chunk checks it again on its worker, so a worker that joins later with other
-code fails the run instead of mixing results.
+Version check: at connect time every worker's ``quad_fntsmc.__version__``, digest of the core
+sources (the key of numba's cache folder, ``core.jitcache``) and numba and numpy versions must
+equal the client's (:func:`identity`), or the connection is refused
+(:class:`~quad_fntsmc.errors.ConfigError` naming the workers and both values); every chunk
+checks it again on its worker, so a worker that joins later with other code fails the run
+instead of mixing results.
 """
 
 import logging
@@ -56,6 +57,12 @@ or lost chunk delays the end little and the progress bar moves."""
 MIN_CHUNK = 8
 """Smallest default chunk on a cluster [runs] (shipping a chunk costs a few ms; see
 docs/cluster.md and benchmarks/bench_cluster.py)."""
+LOCAL_WORKER_CONFIG = {'distributed.worker.profile.enabled': False}
+"""Dask settings of a ``local:N`` cluster's workers (docs/cluster.md gives them for
+``dask worker``)."""
+IN_FLIGHT_PER_THREAD = 2 * CHUNKS_PER_THREAD
+"""Chunks submitted and not yet back, per worker thread, at most (bounds the data the scheduler
+holds when a call has many batches, e.g. the vehicle range: one batch per vehicle)."""
 MAX_CHUNK = 500
 """Largest default chunk on a cluster [runs] (a lost chunk costs at most this many re-runs)."""
 
@@ -119,15 +126,18 @@ def fly_rows_batch(shared, rows):
     return acc
 
 
-def fly_rows_serial(shared, rows):
+def fly_rows_serial(shared, rows, stop=None):
     """Fly ``rows`` one after the other with ``sim.simulate_one`` in this thread (what
-    ``simulate_batch`` runs per row); returns acc."""
+    ``simulate_batch`` runs per row); returns acc, or None if ``stop()`` (checked before each
+    row) turned true."""
     kind, ref, dt_phys, ctrl_every, pos_every, metric_start, pmem, amem = shared
     x, veh, dist, noise, seeds, pp, ap = rows
     n = x.shape[0]
     acc = np.zeros((n, sim.ACC_SIZE))
     empty = np.zeros((0, sim.LOG_SIZE))
     for b in range(n):
+        if stop is not None and stop():
+            return None
         sim.simulate_one(kind, x[b], veh[b], dist[b], noise[b], seeds[b], pp[b], np.zeros(pmem),
                          ap[b], np.zeros(amem), ref, dt_phys, ctrl_every, pos_every,
                          metric_start, acc[b], empty)
@@ -191,12 +201,17 @@ _CORE_DIGEST = None
 
 def identity():
     """What must match between the client and every worker: ``{'quad_fntsmc': version,
-    'core_sources': digest}`` (the digest keys numba's cache folder, ``core.jitcache``)."""
+    'core_sources': digest, 'numba': version, 'numpy': version}`` (the digest of the core
+    sources keys numba's cache folder, ``core.jitcache``; numba and numpy because the same rows
+    need the same compiler and math)."""
     global _CORE_DIGEST
+    import numba
+
     import quad_fntsmc
     if _CORE_DIGEST is None:
         _CORE_DIGEST = os.path.basename(jitcache.cache_dir()).split('-', 1)[1]
-    return {'quad_fntsmc': quad_fntsmc.__version__, 'core_sources': _CORE_DIGEST}
+    return {'quad_fntsmc': quad_fntsmc.__version__, 'core_sources': _CORE_DIGEST,
+            'numba': numba.__version__, 'numpy': np.__version__}
 
 
 def _mismatch(mine, theirs):
@@ -211,9 +226,22 @@ def warm_up():
     return os.getpid()
 
 
+def _task_cancelled():
+    """True when the chunk this worker thread runs is no longer wanted (the client cancelled
+    it): read from the worker's own task state, no message."""
+    from distributed import get_worker
+    from distributed.worker import thread_state
+    try:
+        ts = get_worker().state.tasks.get(thread_state.key)
+    except (ValueError, AttributeError):          # not inside a task of a worker
+        return False
+    return ts is None or ts.state in ('cancelled', 'released', 'forgotten')
+
+
 def fly_chunk_remote(shared, rows, expected):
     """A chunk's task on a worker: refuse other code (``expected`` = the client's
-    :func:`identity`), then fly the rows; returns ``(acc, kernel_s)``."""
+    :func:`identity`), then fly the rows, stopping between two rows once the chunk is
+    cancelled; returns ``(acc, kernel_s)`` (``acc`` None when stopped)."""
     mine = identity()
     if mine != expected:
         import socket
@@ -221,7 +249,7 @@ def fly_chunk_remote(shared, rows, expected):
                f'{_mismatch(expected, mine)}; install the same quad_fntsmc on every worker')
         raise ConfigError(msg)
     t0 = time.perf_counter()
-    acc = fly_rows_serial(shared, rows)
+    acc = fly_rows_serial(shared, rows, _task_cancelled)
     return acc, time.perf_counter() - t0
 
 
@@ -276,9 +304,14 @@ class DaskExecutor:
         self._killed = distributed.KilledWorker
         try:
             if mode == 'local':
-                self.cluster = distributed.LocalCluster(
-                    n_workers=target, threads_per_worker=1, processes=True, host='127.0.0.1',
-                    dashboard_address=None, silence_logs=logging.CRITICAL)
+                import dask
+                # the workers' statistical profiler samples every thread each 10 ms: CPU taken
+                # from the flying, for a dashboard no one opens here
+                with dask.config.set(LOCAL_WORKER_CONFIG):
+                    self.cluster = distributed.LocalCluster(
+                        n_workers=target, threads_per_worker=1, processes=True,
+                        host='127.0.0.1', dashboard_address=None,
+                        silence_logs=logging.CRITICAL)
                 address = self.cluster
             else:
                 address = target
@@ -325,26 +358,40 @@ class DaskExecutor:
 
     def run(self, batches, chunk=None, progress=None):
         """As :meth:`InProcess.run`; ``wall_s`` is the wall time from the first submit to the
-        last result. Every batch's chunks are in flight together."""
+        last result. Chunks of every batch are in flight together, at most
+        :data:`IN_FLIGHT_PER_THREAD` x the workers' threads at a time (a batch's shared part is
+        sent with its first chunk and released after its last)."""
         chunk = _check_chunk(chunk)
         client = self.client
         expected = identity()
         tag = uuid.uuid4().hex[:8]
         accs = [np.zeros((b.runs, sim.ACC_SIZE)) for b in batches]
         filled = [np.zeros(b.runs, dtype=bool) for b in batches]
-        futures, where = [], {}
+        spans = [_spans(b.runs, chunk or self.default_chunk(b.runs)) for b in batches]
+        todo = iter([(j, a, b) for j, sp in enumerate(spans) for a, b in sp])
+        left = [len(sp) for sp in spans]
+        shared, live, where = {}, {}, {}
+        ac = self._as_completed()
         kernel_s = 0.0
+
+        def submit_next():
+            item = next(todo, None)
+            if item is None:
+                return
+            j, a, b = item
+            if j not in shared:
+                shared[j] = client.submit(_keep, batches[j].shared(), key=f'batch-{tag}-{j}')
+            f = client.submit(fly_chunk_remote, shared[j], batches[j].rows(a, b), expected,
+                              key=f'fly_chunk-{tag}-{j}-{a}')
+            live[f.key] = f
+            where[f.key] = item
+            ac.add(f)
+
         t0 = time.perf_counter()
         try:
-            for j, batch in enumerate(batches):
-                shared = client.submit(_keep, batch.shared(), key=f'batch-{tag}-{j}')
-                futures.append(shared)
-                for a, b in _spans(batch.runs, chunk or self.default_chunk(batch.runs)):
-                    f = client.submit(fly_chunk_remote, shared, batch.rows(a, b), expected,
-                                      key=f'fly_chunk-{tag}-{j}-{a}')
-                    futures.append(f)
-                    where[f.key] = (j, a, b)
-            for f in self._as_completed([f for f in futures if f.key in where]):
+            for _ in range(IN_FLIGHT_PER_THREAD * self.threads):
+                submit_next()
+            for f in ac:
                 j, a, b = where[f.key]
                 try:
                     acc, k_s = f.result()
@@ -352,16 +399,22 @@ class DaskExecutor:
                     msg = (f'--cluster {self.spec}: chunk of runs {a}-{b - 1} killed its '
                            f'workers too often ({exc}); see the workers\' logs')
                     raise LinkError(msg) from None
-                if filled[j][a:b].any() or acc.shape != (b - a, sim.ACC_SIZE):
+                if (acc is None or acc.shape != (b - a, sim.ACC_SIZE)
+                        or filled[j][a:b].any()):
                     msg = f'chunk {a}-{b - 1} of batch {j}: a second or malformed result'
                     raise LinkError(msg)
                 accs[j][a:b] = acc
                 filled[j][a:b] = True
                 kernel_s += k_s
+                del live[f.key]
+                left[j] -= 1
+                if left[j] == 0:
+                    del shared[j]                 # released: no chunk needs it any more
                 if progress is not None:
                     progress.update(b - a)
+                submit_next()
         except BaseException:
-            client.cancel(futures, force=True)
+            client.cancel(list(live.values()) + list(shared.values()), force=True)
             raise
         wall = time.perf_counter() - t0
         if not all(f.all() for f in filled):

@@ -312,7 +312,7 @@ def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
     ``readme``: README to update between the markers (default the repository's README.md);
     ``duration``: shorten every nominal scenario run (tests); ``range_runs``: samples of the
     vehicle-range Monte Carlo (``evaluation.vehicle_range``), each flown by fntsmc_rbfnn, pid
-    and se3; ``executor``: where the Monte Carlo runs fly (None: in-process;
+    and se3; ``executor``: where the Monte Carlo and vehicle-range runs fly (None: in-process;
     ``evaluation.executor``, e.g. a Dask cluster).
     """
     out = Path(out)
@@ -369,7 +369,7 @@ def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
               f'machine shared with other jobs, so pessimistic).', '']
 
     note(f'vehicle range x {range_runs}')
-    range_rows = vr.fly(vr.sample_range(range_runs, RANGE_SEED))
+    range_rows = vr.fly(vr.sample_range(range_runs, RANGE_SEED), executor=executor)
     range_png = out / 'vehicle_range.png'
     vr.plot(range_rows, range_png)
     range_table = vr.format_table(vr.summarise(range_rows))

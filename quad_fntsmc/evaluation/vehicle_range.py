@@ -29,6 +29,8 @@ import numpy as np
 from quad_fntsmc.core import sim
 from quad_fntsmc.core.scenarios import agile, get_scenario
 from quad_fntsmc.core.vehicle import VehicleParams
+from quad_fntsmc.evaluation import montecarlo as mc
+from quad_fntsmc.evaluation.executor import InProcess
 
 MASS_KG = (0.025, 5.0)
 TAU_S = (0.005, 0.1)
@@ -99,19 +101,35 @@ def sample_range(n, seed=0):
     return out
 
 
-def fly(samples, controllers=CONTROLLERS, threads=2):
+def _row(s, c, metrics):
+    return {'index': s.index, 'class': s.mass_class, 'mass_kg': s.nominal.mass,
+            'tau_s': s.nominal.tau_up, 'twr': s.nominal.thrust_to_weight,
+            'rate_hz': s.rate_hz, 'mismatch': s.mismatch, 'controller': c,
+            'rmse_position_m': metrics['rmse_position_m'],
+            'diverged': bool(metrics['diverged'])}
+
+
+def fly(samples, controllers=CONTROLLERS, threads=2, executor=None):
     """Fly every sample with every controller; returns a list of row dicts (sample fields,
-    controller, ``rmse_position_m``, ``diverged``, ``schedule_ratio``)."""
+    controller, ``rmse_position_m``, ``diverged``).
+
+    In-process (``executor`` None or InProcess): ``sim.run`` per flight in ``threads`` threads.
+    On a cluster (``evaluation.executor.DaskExecutor``): each flight is a one-run batch (its own
+    vehicle, rate and reference) through the executor; the same kernel per flight, so the same
+    rows.
+    """
     jobs = [(s, c) for s in samples for c in controllers]
+    if executor is not None and not isinstance(executor, InProcess):
+        batches = []
+        for s, c in jobs:
+            sc = s.scenario()
+            batches.append(mc.prepare_batch(sc, c, [sc.vehicle], [sc.disturbance], [sc.seed]))
+        flown, _ = mc.fly_batches(batches, executor=executor)
+        return [_row(s, c, m[0]) for (s, c), m in zip(jobs, flown)]
 
     def one(job):
         s, c = job
-        res = sim.run(s.scenario(), c, log=False)
-        return {'index': s.index, 'class': s.mass_class, 'mass_kg': s.nominal.mass,
-                'tau_s': s.nominal.tau_up, 'twr': s.nominal.thrust_to_weight,
-                'rate_hz': s.rate_hz, 'mismatch': s.mismatch, 'controller': c,
-                'rmse_position_m': res.metrics['rmse_position_m'],
-                'diverged': bool(res.metrics['diverged'])}
+        return _row(s, c, sim.run(s.scenario(), c, log=False).metrics)
 
     with ThreadPoolExecutor(max(int(threads), 1)) as ex:
         return list(ex.map(one, jobs))

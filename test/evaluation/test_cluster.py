@@ -22,10 +22,11 @@ from quad_fntsmc.errors import ConfigError
 from quad_fntsmc.evaluation import executor as ex
 from quad_fntsmc.evaluation import montecarlo as mc
 from quad_fntsmc.evaluation import tune as tn
+from quad_fntsmc.evaluation import vehicle_range as vr
 
 SHORT = get_scenario('figure8_wind').with_(duration=3.0, metric_start=1.0)
-LONG = get_scenario('figure8_wind').with_(duration=12.0, metric_start=2.0)
-"""12k physics steps per run: a chunk of 8 runs takes ~0.2 s on a free core."""
+LONG = get_scenario('figure8_wind').with_(duration=8.0, metric_start=2.0)
+"""8k physics steps per run: a chunk of 8 runs takes ~0.1 s on a free core."""
 
 
 def _dask():
@@ -85,14 +86,14 @@ def _wait_idle(client, timeout_s):
 # ---------------------------------------------------------------------------------------------
 def test_local2_montecarlo_equals_in_process_row_for_row(cluster):
     names = ['fntsmc_rbfnn', 'se3']
-    local = mc.run_montecarlo(SHORT, names, 21, seed=5, chunk=100)
-    for chunk in (None, 4):
-        dist = mc.run_montecarlo(SHORT, names, 21, seed=5, chunk=chunk, executor=cluster)
+    local = mc.run_montecarlo(SHORT, names, 17, seed=5, chunk=100)
+    for chunk in (None, 5):                     # 3 and 4 chunks
+        dist = mc.run_montecarlo(SHORT, names, 17, seed=5, chunk=chunk, executor=cluster)
         for name in names:
-            assert len(dist.metrics[name]) == 21
+            assert len(dist.metrics[name]) == 17
             assert dist.metrics[name] == local.metrics[name], (name, chunk)   # exact
             assert json.dumps(dist.summary[name]) == json.dumps(local.summary[name])
-    assert cluster.default_chunk(21) == ex.MIN_CHUNK        # 21 runs, 2 threads: 3 chunks
+    assert cluster.default_chunk(17) == ex.MIN_CHUNK        # 17 runs, 2 threads: 3 chunks
     assert cluster.default_chunk(10_000) == 500 and cluster.default_chunk(2000) == 250
 
 
@@ -131,11 +132,22 @@ def test_seeded_tune_on_local2_finds_the_same_gains(cluster):
     assert [h[1] for h in dist.history] == [h[1] for h in local.history]
 
 
+def test_vehicle_range_on_local2_equals_the_in_process_rows(cluster):
+    """The report's vehicle-range sweep: one-run batches of their own vehicle, rate and
+    reference, through the executor; rows equal ``sim.run`` in threads."""
+    samples = vr.sample_range(3, seed=1)
+    assert len({s.rate_hz for s in samples}) == 3         # 250, 500 and 1000 Hz
+    local = vr.fly(samples)
+    dist = vr.fly(samples, executor=cluster)
+    assert len(dist) == 3 * len(vr.CONTROLLERS) == cluster.last_run['chunks']
+    assert dist == local
+
+
 def test_a_worker_killed_mid_run_gives_the_complete_result(cluster):
     """SIGKILL the worker process executing a chunk once the first chunk is back: its chunk is
     re-run (the nanny restarts the worker), every run is there once, equal to in-process."""
     client = cluster.client
-    samples = mc.sample_runs(LONG, 64, seed=8)
+    samples = mc.sample_runs(LONG, 48, seed=8)
     args = (LONG, 'fntsmc_rbfnn', samples.vehicles, samples.disturbances,
             list(samples.noise_seed))
     local, _ = mc.fly_batch(*args)
@@ -161,40 +173,46 @@ def test_a_worker_killed_mid_run_gives_the_complete_result(cluster):
     worker, pid, keys = killed[0]
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)                        # that process is gone
-    assert bar.done == 64                      # every chunk counted once
-    assert len(dist) == 64
+    assert bar.done == 48                      # every chunk counted once
+    assert len(dist) == 48
     assert dist == local
     client.wait_for_workers(2, timeout=60)     # the nanny's new worker, for the next tests
     assert pid not in client.run(os.getpid).values()
 
 
-def test_ctrl_c_cancels_every_future_and_leaves_no_worker_busy(cluster):
+def test_ctrl_c_cancels_every_future_and_stops_the_running_chunks(cluster):
+    """SIGINT while both workers fly a chunk of 320 runs (>= 2.5 s each on a free core): the
+    client raises KeyboardInterrupt, the scheduler forgets every task, the running chunks stop
+    at their next row (well before their end) and the queued one never starts."""
+    from distributed import get_task_stream
     client = cluster.client
-    samples = mc.sample_runs(LONG, 160, seed=9)
-    first, stop = threading.Event(), threading.Event()
-
-    class Bar:
-        def update(self, k):
-            first.set()
+    samples = mc.sample_runs(LONG, 960, seed=9)
+    stop, sent = threading.Event(), []
 
     def interrupt():
-        if first.wait(60) and not stop.is_set():
-            os.kill(os.getpid(), signal.SIGINT)      # Ctrl-C while the client waits
+        deadline = time.monotonic() + 60.0
+        while not stop.is_set() and time.monotonic() < deadline:
+            busy = [k for keys in client.run(_executing).values() for k in _ours(keys)]
+            if len(busy) == 2:
+                time.sleep(0.3)
+                sent.append(time.monotonic())
+                os.kill(os.getpid(), signal.SIGINT)      # Ctrl-C while the client waits
+                return
+            time.sleep(0.05)
 
-    from distributed import get_task_stream
-    threading.Thread(target=interrupt, daemon=True).start()
     with get_task_stream(client) as stream:
+        threading.Thread(target=interrupt, daemon=True).start()
         try:
             with pytest.raises(KeyboardInterrupt):
                 mc.fly_batch(LONG, 'pid', samples.vehicles, samples.disturbances,
-                             list(samples.noise_seed), chunk=16, progress=Bar(),
-                             executor=cluster)
+                             list(samples.noise_seed), chunk=320, executor=cluster)
         finally:
             stop.set()
-        assert first.is_set()
-        _wait_idle(client, timeout_s=30.0)      # the chunks running at Ctrl-C end there
-    ran = [t for t in stream.data if str(t['key']).startswith('fly_chunk-')]
-    assert 1 <= len(ran) <= 6                   # of 10: the queued ones never started
+        assert sent, 'the two chunks were never seen running together'
+        _wait_idle(client, timeout_s=30.0)
+        idle = time.monotonic() - sent[0]
+    assert idle < 2.0, f'workers busy {idle:.1f} s after Ctrl-C'
+    assert [t for t in stream.data if str(t['key']).startswith('fly_chunk-')] == []
 
 
 # ---------------------------------------------------------------------------------------------
