@@ -197,6 +197,7 @@ class InProcess:
 
 # ---------------------------------------------------------------------------------------------
 _CORE_DIGEST = None
+_STOPPED = 0
 
 
 def identity():
@@ -248,9 +249,17 @@ def fly_chunk_remote(shared, rows, expected):
         msg = (f'worker on {socket.gethostname()} (pid {os.getpid()}) runs other code: '
                f'{_mismatch(expected, mine)}; install the same quad_fntsmc on every worker')
         raise ConfigError(msg)
+    global _STOPPED
     t0 = time.perf_counter()
     acc = fly_rows_serial(shared, rows, _task_cancelled)
+    if acc is None:
+        _STOPPED += 1
     return acc, time.perf_counter() - t0
+
+
+def stopped_chunks():
+    """Chunks this worker process stopped before their end because they were cancelled."""
+    return _STOPPED
 
 
 def _keep(value):
@@ -310,7 +319,7 @@ class DaskExecutor:
                 with dask.config.set(LOCAL_WORKER_CONFIG):
                     self.cluster = distributed.LocalCluster(
                         n_workers=target, threads_per_worker=1, processes=True,
-                        host='127.0.0.1', dashboard_address=None,
+                        host='127.0.0.1', dashboard_address=':0',
                         silence_logs=logging.CRITICAL)
                 address = self.cluster
             else:
@@ -351,9 +360,10 @@ class DaskExecutor:
         """Worker threads of the cluster now."""
         return max(sum(self.client.nthreads().values()), 1)
 
-    def default_chunk(self, runs):
-        """Runs per chunk when the caller names none: sized to the workers (module constants)."""
-        per = math.ceil(runs / (CHUNKS_PER_THREAD * self.threads))
+    def default_chunk(self, runs, threads=None):
+        """Runs per chunk when the caller names none: sized to the workers' ``threads`` (None:
+        ask the scheduler; module constants)."""
+        per = math.ceil(runs / (CHUNKS_PER_THREAD * (threads or self.threads)))
         return int(min(max(per, MIN_CHUNK), MAX_CHUNK))
 
     def run(self, batches, chunk=None, progress=None):
@@ -367,7 +377,8 @@ class DaskExecutor:
         tag = uuid.uuid4().hex[:8]
         accs = [np.zeros((b.runs, sim.ACC_SIZE)) for b in batches]
         filled = [np.zeros(b.runs, dtype=bool) for b in batches]
-        spans = [_spans(b.runs, chunk or self.default_chunk(b.runs)) for b in batches]
+        threads = self.threads
+        spans = [_spans(b.runs, chunk or self.default_chunk(b.runs, threads)) for b in batches]
         todo = iter([(j, a, b) for j, sp in enumerate(spans) for a, b in sp])
         left = [len(sp) for sp in spans]
         shared, live, where = {}, {}, {}
@@ -389,7 +400,7 @@ class DaskExecutor:
 
         t0 = time.perf_counter()
         try:
-            for _ in range(IN_FLIGHT_PER_THREAD * self.threads):
+            for _ in range(IN_FLIGHT_PER_THREAD * threads):
                 submit_next()
             for f in ac:
                 j, a, b = where[f.key]
@@ -421,7 +432,7 @@ class DaskExecutor:
             msg = f'--cluster {self.spec}: results missing for some runs'
             raise LinkError(msg)
         self.last_run = {'chunks': len(where), 'wall_s': wall, 'kernel_s': kernel_s,
-                         'threads': self.threads}
+                         'threads': threads}
         return accs, wall
 
     def close(self):
@@ -441,7 +452,7 @@ class DaskExecutor:
 
 
 def connect(spec=None, timeout_s=CONNECT_TIMEOUT_S):
-    """The executor for ``--cluster spec``: InProcess for None/'' , else a DaskExecutor."""
-    if spec is None or str(spec).strip() in ('', 'none', 'inprocess'):
+    """The executor for ``--cluster spec``: InProcess for None or '', else a DaskExecutor."""
+    if spec is None or not str(spec).strip():
         return InProcess()
     return DaskExecutor(spec, timeout_s)

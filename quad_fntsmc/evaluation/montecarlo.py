@@ -210,8 +210,8 @@ def figures(batch, acc):
 
 
 def fly_batches(batches, chunk=None, progress=None, executor=None):
-    """Fly several :func:`prepare_batch` batches together (on a cluster: all in flight at
-    once); returns ``(list of metrics lists, wall_time_s)``."""
+    """Fly several :func:`prepare_batch` batches in one executor call (on a cluster their
+    chunks are in flight together); returns ``(list of metrics lists, wall_time_s)``."""
     ex = executor if executor is not None else InProcess()
     accs, wall = ex.run(batches, chunk, progress)
     return [figures(b, a) for b, a in zip(batches, accs)], wall

@@ -182,10 +182,11 @@ def test_a_worker_killed_mid_run_gives_the_complete_result(cluster):
 
 def test_ctrl_c_cancels_every_future_and_stops_the_running_chunks(cluster):
     """SIGINT while both workers fly a chunk of 320 runs (>= 2.5 s each on a free core): the
-    client raises KeyboardInterrupt, the scheduler forgets every task, the running chunks stop
-    at their next row (well before their end) and the queued one never starts."""
+    client raises KeyboardInterrupt, the scheduler forgets every task, both running chunks stop
+    before their end (at their next row) and the queued one never starts."""
     from distributed import get_task_stream
     client = cluster.client
+    stopped = sum(client.run(ex.stopped_chunks).values())
     samples = mc.sample_runs(LONG, 960, seed=9)
     stop, sent = threading.Event(), []
 
@@ -211,8 +212,9 @@ def test_ctrl_c_cancels_every_future_and_stops_the_running_chunks(cluster):
         assert sent, 'the two chunks were never seen running together'
         _wait_idle(client, timeout_s=30.0)
         idle = time.monotonic() - sent[0]
-    assert idle < 2.0, f'workers busy {idle:.1f} s after Ctrl-C'
+    assert sum(client.run(ex.stopped_chunks).values()) - stopped == 2
     assert [t for t in stream.data if str(t['key']).startswith('fly_chunk-')] == []
+    assert idle < 10.0, f'workers busy {idle:.1f} s after Ctrl-C'   # 2.5-15 s without the stop
 
 
 # ---------------------------------------------------------------------------------------------
@@ -260,7 +262,19 @@ def test_unreachable_scheduler_fails_within_its_timeout_writing_nothing(tmp_path
                    '--samples', '1', '--duration', '2', '--out', str(out), '--no-progress',
                    '--cluster', address, '--cluster-timeout', '1'])
     assert rc == 2 and 'no Dask scheduler answered within 1 s' in capsys.readouterr().err
+    rc = cli.main(['report', '--out', str(tmp_path / 'results'), '--readme',
+                   str(tmp_path / 'README.md'), '--cluster', address, '--cluster-timeout', '1'])
+    assert rc == 2 and 'no Dask scheduler answered within 1 s' in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_scheduler_without_workers_is_refused():
+    distributed = _dask()
+    with distributed.LocalCluster(n_workers=0, processes=False, protocol='tcp://',
+                                  host='127.0.0.1', dashboard_address=':0') as lc:
+        with pytest.raises(ConfigError, match='the scheduler has no worker after 1 s; start '
+                                              'some with `dask worker tcp://'):
+            ex.DaskExecutor(lc.scheduler_address, timeout_s=1.0)
 
 
 def test_without_dask_cluster_is_refused_with_the_install_hint(monkeypatch):
