@@ -65,11 +65,58 @@ MIX_ROTOR = 1
 MIX_YAW = 2
 """mix() bit: the yaw torque was reduced (or could not be produced at all, c_m = 0)."""
 MIX_THRUST = 4
-"""mix() bit: the collective thrust was shifted to keep the roll/pitch torque."""
+"""mix() bit: the collective thrust was shifted to keep the roll/pitch torque, or lowered to
+make room for the yaw torque at the top of the rotor range (:data:`YAW_MARGIN`)."""
 MIX_ROLLPITCH = 8
 """mix() bit: the roll/pitch torque was scaled down (it alone exceeds the rotor range)."""
 MIX_INVALID = 16
 """mix() bit: a non-finite request; every rotor was commanded to omega_min."""
+YAW_MARGIN = 0.15
+"""At most this fraction of the rotor thrust range ``f_max - f_min`` is taken off every rotor
+(off the collective) to make room for the yaw torque where the top of the range binds; PX4's
+mixer does the same (its minimum yaw margin, 15 % of the output range). Only lowered, never
+raised, and only for yaw: at full throttle the yaw authority does not drop to zero."""
+
+
+@numba.njit(**JIT)
+def yaw_margin(fmin, fmax, spread):
+    """Per-rotor thrust [N] the collective may give up for yaw: :data:`YAW_MARGIN` of the range
+    less the width ``spread`` [N] of the roll/pitch pattern already placed (roll/pitch outrank
+    yaw for that margin: no thrust goes to yaw while roll/pitch is busy), never below 0."""
+    return max(YAW_MARGIN * (fmax - fmin) - spread, 0.0)
+
+
+@numba.njit(**JIT)
+def yaw_fit(f0, f1, f2, f3, y0, y1, y2, y3, fmin, fmax, dmax):
+    """``(lam, d)``: the largest yaw fraction ``lam`` in [0, 1] and the least per-rotor thrust
+    reduction ``d`` in [0, ``dmax``] [N] with every ``f_i - d + lam y_i`` in [fmin, fmax].
+
+    ``f`` [N] are the rotor thrusts already placed (thrust and roll/pitch), ``y`` [N] the yaw
+    pattern of the request. ``lam`` is bounded by the top of the range raised by ``dmax`` (the
+    rotors the yaw pushes up), by its bottom (those it pushes down) and by the range's width (the
+    two together, once the collective is lowered); ``d`` is how far the top then overshoots.
+    Both are continuous in the request; ``dmax = 0`` is the plain yaw scaling.
+    """
+    lam = 1.0
+    top = -1e300
+    for i in range(4):
+        f = f0 if i == 0 else (f1 if i == 1 else (f2 if i == 2 else f3))
+        y = y0 if i == 0 else (y1 if i == 1 else (y2 if i == 2 else y3))
+        if y > 0.0:
+            lam = min(lam, (fmax + dmax - f) / y)
+        elif y < 0.0:
+            lam = min(lam, (fmin - f) / y)
+        for j in range(4):
+            g = f0 if j == 0 else (f1 if j == 1 else (f2 if j == 2 else f3))
+            z = y0 if j == 0 else (y1 if j == 1 else (y2 if j == 2 else y3))
+            if y > z:
+                lam = min(lam, (fmax - fmin - (f - g)) / (y - z))
+    lam = max(lam, 0.0)
+    for i in range(4):
+        f = f0 if i == 0 else (f1 if i == 1 else (f2 if i == 2 else f3))
+        y = y0 if i == 0 else (y1 if i == 1 else (y2 if i == 2 else y3))
+        top = max(top, f + lam * y)
+    return lam, min(max(top - fmax, 0.0), dmax)
 
 # work-array layout of rk4_step / _deriv
 _WK_K = 0                    # 4 stage derivatives, 4 * _NX
@@ -143,12 +190,14 @@ def mix(veh, thrust, torque, omega_cmd):
     rotor thrust lies in ``[k_f omega_min^2, k_f omega_max^2]``. Otherwise, in priority order
     roll/pitch torque > collective thrust > yaw torque:
 
-    1. if the roll/pitch + thrust part fits, the yaw torque is scaled by the largest factor in
-       [0, 1] that keeps every rotor in range (thrust and roll/pitch exact);
+    1. if the roll/pitch + thrust part fits, the yaw torque is added with the largest factor in
+       [0, 1] that keeps every rotor in range, the collective thrust lowered (never raised) by up
+       to :data:`YAW_MARGIN` of the rotor range where the top binds (:func:`yaw_fit`; PX4's
+       mixer keeps the same yaw margin at full throttle); roll/pitch exact;
     2. else yaw is dropped and the collective thrust is shifted by the least amount that fits the
        roll/pitch pattern; if that pattern alone is wider than the rotor range, the roll/pitch
        torque is scaled to the range (its direction kept) and the thrust is the one value that
-       fits; then as much yaw as fits around that is added back.
+       fits; then as much yaw as fits around that is added back, by the same rule.
 
     Returns a bitmask: 0 = exact; :data:`MIX_ROTOR` (1) the exact solution violated a rotor
     limit, :data:`MIX_YAW` (2) yaw torque reduced, :data:`MIX_THRUST` (4) thrust shifted,
@@ -217,27 +266,14 @@ def mix(veh, thrust, torque, omega_cmd):
             if nb != base:
                 sat |= MIX_THRUST
             base = nb
-        # largest yaw fraction that fits around the (possibly shifted) thrust/roll/pitch part
-        for i in range(4):
-            if i == 0:
-                r, y = rp0, yw0
-            elif i == 1:
-                r, y = rp1, yw1
-            elif i == 2:
-                r, y = rp2, yw2
-            else:
-                r, y = rp3, yw3
-            f = base + r
-            if y > 0.0:
-                lim = (fmax - f) / y
-            elif y < 0.0:
-                lim = (fmin - f) / y
-            else:
-                lim = 1.0
-            if lim < lam:
-                lam = lim
-        if lam < 0.0:
-            lam = 0.0
+        # largest yaw fraction that fits around the (possibly shifted) thrust/roll/pitch part,
+        # the collective lowered by up to YAW_MARGIN of the range where the top binds
+        rspread = max(max(rp0, rp1), max(rp2, rp3)) - min(min(rp0, rp1), min(rp2, rp3))
+        lam, d = yaw_fit(base + rp0, base + rp1, base + rp2, base + rp3, yw0, yw1, yw2, yw3,
+                         fmin, fmax, yaw_margin(fmin, fmax, rspread))
+        if d > 0.0:
+            base -= d
+            sat |= MIX_THRUST
         if lam < 1.0 and tz != 0.0:
             sat |= MIX_YAW
     for i in range(4):

@@ -57,6 +57,7 @@ import numba
 import numpy as np
 
 from quad_fntsmc.core import layout as L, rbf, schedule
+from quad_fntsmc.core.dynamics import yaw_fit, yaw_margin
 from quad_fntsmc.core.gains import GainGroup, GainSpec
 from quad_fntsmc.core.manifold import kappa, theta_k, theta_prime_k
 from quad_fntsmc.core.mathutil import JIT, all_finite, sig, wrap_pi
@@ -486,7 +487,13 @@ def attitude_step(dt, meas, attsp, params, mem, out):
     b1 += params[PA_AINV + 5] * t0 + params[PA_AINV + 6] * t1
     b2 += params[PA_AINV + 9] * t0 + params[PA_AINV + 10] * t1
     b3 += params[PA_AINV + 13] * t0 + params[PA_AINV + 14] * t1
-    lam = _mix_scale(params, 0.0, 0.0, t2, b0, b1, b2, b3)
+    # yaw: as much as the plant's mixer can make room for (dynamics.mix: it lowers the collective
+    # by up to YAW_MARGIN of the rotor range where the top binds); the thrust is left to it
+    fmin, fmax = params[PA_FMIN], params[PA_FMAX]
+    spread = max(max(b0, b1), max(b2, b3)) - min(min(b0, b1), min(b2, b3))
+    lam, _ = yaw_fit(b0, b1, b2, b3, params[PA_AINV + 3] * t2, params[PA_AINV + 7] * t2,
+                     params[PA_AINV + 11] * t2, params[PA_AINV + 15] * t2, fmin, fmax,
+                     yaw_margin(fmin, fmax, spread))
     if lam < 1.0:
         t2 *= lam
         satmask |= 4

@@ -116,7 +116,9 @@ def test_mix_shifts_thrust_to_keep_roll_pitch_at_full_throttle():
     ai = np.linalg.inv(vp.allocation())
     rp = ai[:, 1:3] @ torque[:2]
     assert t_got == pytest.approx(4 * (vp.rotor_thrust_max - rp.max()), rel=1e-12)  # 24.31 N
-    # opposite yaw would push the top rotor further: thrust priority drops it
+    # opposite yaw would push the top rotor further: thrust priority drops it (this roll/pitch
+    # pattern spans 28 % of the rotor range, more than the yaw margin of 15 %)
+    assert (rp.max() - rp.min()) > D.YAW_MARGIN * vp.rotor_thrust_max
     sat = D.mix(veh, vp.thrust_max, np.array([0.5, 0.2, -0.1]), w)
     assert sat == D.MIX_ROTOR | D.MIX_THRUST | D.MIX_YAW
     t_got2, tau_got = D.achieved_wrench(veh, w)
@@ -415,3 +417,110 @@ def test_rk4_step_work_matches_rk4_step():
     D.rk4_step_work(0.3, 1e-3, x, veh, cmd, dist, b, work)
     np.testing.assert_array_equal(a, b)
     assert np.linalg.norm(a[L.W] - x[L.W]) > 1e-4
+
+
+def _old_mix_yaw(vp, thrust, torque):
+    """The mixer before issue 10 where thrust + roll/pitch fit: thrust and roll/pitch exact, the
+    yaw scaled by the largest factor that keeps every rotor in range (thrust outranks yaw)."""
+    ai = np.linalg.inv(vp.allocation())
+    f = ai @ np.array([thrust, torque[0], torque[1], 0.0])
+    y = ai[:, 3] * torque[2]
+    lam = min([1.0] + [((vp.rotor_thrust_max - fi) / yi if yi > 0 else
+                        (vp.rotor_thrust_min - fi) / yi) for fi, yi in zip(f, y) if yi != 0])
+    return thrust, max(lam, 0.0) * torque[2]
+
+
+def test_mix_keeps_a_minimum_yaw_authority_at_full_throttle():
+    """Issue 10: thrust outranked yaw, so with every rotor at its top the yaw torque was zero.
+    The collective now gives up to YAW_MARGIN (15 %, PX4's) of the rotor range per rotor for the
+    yaw: the whole request while it fits in that margin, else the margin's worth, 30 % of the
+    vehicle's largest yaw torque (0.254 of 0.848 N m); reported as MIX_THRUST (+ MIX_YAW when
+    the yaw is still cut). The margin is what the roll/pitch pattern leaves of the 15 %."""
+    vp = VehicleParams()
+    veh = vp.as_array()
+    w = np.empty(4)
+    rng_f = vp.rotor_thrust_max - vp.rotor_thrust_min
+    yaw_max = 2.0 * vp.c_m * rng_f                # 4 c_m (range / 2): at mid-throttle
+    floor = 2.0 * D.YAW_MARGIN * yaw_max          # 4 c_m (margin x range)
+    assert yaw_max == pytest.approx(0.848, abs=1e-3) and floor == pytest.approx(0.254, abs=1e-3)
+    for tz in (0.05, 0.2, -0.3, 1.0, 5.0):
+        sat = D.mix(veh, vp.thrust_max, np.array([0.0, 0.0, tz]), w)
+        t_got, tau_got = D.achieved_wrench(veh, w)
+        _, old_yaw = _old_mix_yaw(vp, vp.thrust_max, (0.0, 0.0, tz))
+        assert old_yaw == 0.0                                   # the old mixer: no yaw at all
+        want = math.copysign(min(abs(tz), floor), tz)
+        assert tau_got[2] == pytest.approx(want, rel=1e-9)      # yaw authority >= the minimum
+        give = vp.thrust_max - t_got
+        assert give == pytest.approx(abs(want) / vp.c_m, rel=1e-9)   # just what the yaw needs
+        assert give <= D.YAW_MARGIN * 4 * rng_f * (1 + 1e-12)   # bounded: 4.24 N of 28.3 N
+        np.testing.assert_allclose(tau_got[:2], 0.0, atol=1e-9)
+        assert sat & D.MIX_ROTOR and sat & D.MIX_THRUST
+        assert bool(sat & D.MIX_YAW) == (abs(tz) > floor)
+    # with roll/pitch at full throttle: roll/pitch exact, the margin shrinks by the width of the
+    # roll/pitch pattern (roll/pitch outrank yaw for it) and the thrust gives no more than that
+    rng = np.random.default_rng(5)
+    ai = np.linalg.inv(vp.allocation())
+    n_give = n_none = 0
+    for _ in range(400):
+        thrust = rng.uniform(0.85, 1.0) * vp.thrust_max
+        torque = rng.uniform(-1, 1, 3) * np.array([0.3, 0.3, 0.8])
+        sat = D.mix(veh, thrust, torque, w)
+        t_got, tau_got = D.achieved_wrench(veh, w)
+        if sat == 0:                      # the yaw itself lowers the top rotor: exact, as before
+            assert t_got == pytest.approx(thrust, rel=1e-12)
+            continue
+        rp = ai[:, 1:3] @ torque[:2]
+        shifted = min(thrust, 4 * (vp.rotor_thrust_max - rp.max()))   # the roll/pitch shift
+        margin = max(D.YAW_MARGIN * rng_f - (rp.max() - rp.min()), 0.0)
+        np.testing.assert_allclose(tau_got[:2], torque[:2], atol=1e-9)
+        assert shifted - 4 * margin - 1e-9 <= t_got <= shifted + 1e-9
+        assert abs(tau_got[2]) <= abs(torque[2]) + 1e-9 and tau_got[2] * torque[2] >= -1e-12
+        assert abs(tau_got[2]) >= min(abs(torque[2]), 4 * vp.c_m * margin) - 1e-9
+        if t_got < shifted - 1e-9:
+            assert sat & D.MIX_THRUST
+            n_give += 1
+        elif margin == 0.0 and sat & D.MIX_YAW:
+            n_none += 1
+    assert n_give > 50 and n_none > 50
+
+
+def test_mix_is_the_old_mixer_where_the_yaw_fits_or_the_bottom_binds():
+    """A request that fits is inverted exactly and not flagged (as before); where the yaw meets
+    the bottom of the range (low throttle) the thrust is never raised for it: the old mixer's
+    answer, bit for bit in the wrench."""
+    vp = VehicleParams()
+    veh = vp.as_array()
+    w = np.empty(4)
+    rng = np.random.default_rng(6)
+    ai = np.linalg.inv(vp.allocation())
+    n_low = 0
+    for _ in range(400):
+        thrust = rng.uniform(1.0, 27.0)
+        torque = rng.uniform(-1, 1, 3) * np.array([0.3, 0.3, 0.9])
+        f = ai @ np.array([thrust, *torque])
+        sat = D.mix(veh, thrust, torque, w)
+        t_got, tau_got = D.achieved_wrench(veh, w)
+        if f.min() >= vp.rotor_thrust_min and f.max() <= vp.rotor_thrust_max:
+            assert sat == 0
+            np.testing.assert_allclose(vp.k_f * w ** 2, f, rtol=1e-13, atol=1e-13)
+        elif thrust < 0.5 * vp.thrust_max and sat == D.MIX_ROTOR | D.MIX_YAW:
+            n_low += 1
+            t_old, yaw_old = _old_mix_yaw(vp, thrust, torque)
+            assert t_got == pytest.approx(t_old, rel=1e-12)
+            assert tau_got[2] == pytest.approx(yaw_old, rel=1e-9, abs=1e-12)
+    assert n_low > 20
+
+
+def test_mix_yaw_margin_is_continuous_in_the_request():
+    """No switching: the thrust given and the yaw kept move by O(step) as the request sweeps
+    through the point where the top of the range starts to bind (no chattering source)."""
+    vp = VehicleParams()
+    veh = vp.as_array()
+    w = np.empty(4)
+    prev = None
+    for tz in np.linspace(0.0, 0.6, 6001):
+        D.mix(veh, 0.92 * vp.thrust_max, np.array([0.2, -0.1, tz]), w)
+        t_got, tau_got = D.achieved_wrench(veh, w)
+        if prev is not None:
+            assert abs(t_got - prev[0]) < 5e-4 / vp.c_m and abs(tau_got[2] - prev[1]) < 2e-4
+        prev = (t_got, tau_got[2])

@@ -276,3 +276,44 @@ def test_unknown_names_are_refused():
         get_scenario('helixx')
     with pytest.raises(ConfigError, match='unknown controller'):
         make_controller('lqr')
+
+
+def _climb_and_yaw():
+    """A 5 m climb at once with a 1.5 rad yaw step at once: the loops ask for their thrust cap
+    (0.9 of the maximum) with roll/pitch and a saturated yaw torque on top, so the old mixer,
+    where thrust outranked yaw, left the yaw the 10 % above the cap."""
+    return get_scenario('step').with_(
+        trajectory_params={'p_from': (0.0, 0.0, 1.0), 'p_to': (0.0, 0.0, 6.0), 't_step': 0.0,
+                           'yaw': 1.5},
+        initial_state=State(position=(0.0, 0.0, 1.0)), duration=4.0, metric_start=0.0)
+
+
+@pytest.mark.parametrize('controller,bound', [('fntsmc_rbfnn', 0.61), ('pid', 0.63),
+                                              ('se3', 0.655)])
+def test_climb_and_yaw_at_full_throttle_keeps_tracking_yaw(controller, bound):
+    """Issue 10, item 7. Yaw RMS over the first 2.5 s was 0.662 (fntsmc_rbfnn), 0.686 (pid),
+    0.718 rad (se3) with the old mixer; with the collective giving up to 15 % of the rotor range
+    for yaw (dynamics.YAW_MARGIN, PX4's) 0.565, 0.580, 0.592 rad (bounds about halfway). The
+    mixer flags it (saturated), the thrust it gives stays within the bound, and the climb is
+    still made."""
+    from scipy.spatial.transform import Rotation
+    from quad_fntsmc.core import dynamics
+    sc = _climb_and_yaw()
+    log = sim.run(sc, controller).log
+    t = log['t']
+    yaw = Rotation.from_quat(log['quaternion']).as_euler('ZYX')[:, 0]
+    early = t < 2.5
+    assert np.sqrt(np.mean((yaw[early] - 1.5) ** 2)) < bound
+    assert log['saturated'][early].mean() > 0.1
+    veh = sc.vehicle.as_array()
+    w = np.empty(4)
+    bound_n = dynamics.YAW_MARGIN * 4 * (sc.vehicle.rotor_thrust_max - sc.vehicle.rotor_thrust_min)
+    given = []
+    for k in np.flatnonzero(early):
+        dynamics.mix(veh, float(log['thrust'][k]), np.ascontiguousarray(log['torque'][k]), w)
+        top = np.linalg.inv(sc.vehicle.allocation())[:, 1:3] @ log['torque'][k, :2]
+        shifted = min(log['thrust'][k], 4 * (sc.vehicle.rotor_thrust_max - top.max()))
+        given.append(shifted - dynamics.achieved_wrench(veh, w)[0])
+    assert max(given) <= bound_n + 1e-9 and max(given) > 0.5 * bound_n
+    assert log['thrust'][early].max() > 0.85 * sc.vehicle.thrust_max
+    assert log['position'][-1, 2] > 5.9
