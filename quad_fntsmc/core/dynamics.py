@@ -76,14 +76,20 @@ YAW_MARGIN = 0.15
 (off the collective) to make room for the yaw torque where the top of the range binds; PX4's
 mixer does the same (its minimum yaw margin, 15 % of the output range). Only lowered, never
 raised, and only for yaw: at full throttle the yaw authority does not drop to zero."""
+YAW_THRUST_FLOOR = math.sqrt(2.0)
+"""The collective is not lowered for yaw below this many times the vehicle's weight: the thrust
+that holds altitude at a 45 degree tilt (the baselines' tilt limit, PX4's MPC_TILTMAX_AIR). A
+vehicle whose thrust cap is near its weight (little headroom: thrust-to-weight 1.48 at the
+loops' 0.9 cap is 1.33 weights) keeps the old priority, thrust over yaw; its loops need that
+thrust to hold altitude (docs/results.md, "Mixer at full throttle")."""
 
 
 @numba.njit(**JIT)
-def yaw_margin(fmin, fmax, spread):
+def yaw_margin(fmin, fmax, base, weight):
     """Per-rotor thrust [N] the collective may give up for yaw: :data:`YAW_MARGIN` of the range
-    less the width ``spread`` [N] of the roll/pitch pattern already placed (roll/pitch outrank
-    yaw for that margin: no thrust goes to yaw while roll/pitch is busy), never below 0."""
-    return max(YAW_MARGIN * (fmax - fmin) - spread, 0.0)
+    ``[fmin, fmax]`` [N], and no more than keeps the per-rotor collective ``base`` [N] above its
+    share of :data:`YAW_THRUST_FLOOR` x ``weight`` [N]; never below 0."""
+    return max(min(YAW_MARGIN * (fmax - fmin), base - 0.25 * YAW_THRUST_FLOOR * weight), 0.0)
 
 
 @numba.njit(**JIT)
@@ -95,7 +101,7 @@ def yaw_fit(f0, f1, f2, f3, y0, y1, y2, y3, fmin, fmax, dmax):
     pattern of the request. ``lam`` is bounded by the top of the range raised by ``dmax`` (the
     rotors the yaw pushes up), by its bottom (those it pushes down) and by the range's width (the
     two together, once the collective is lowered); ``d`` is how far the top then overshoots.
-    Both are continuous in the request; ``dmax = 0`` is the plain yaw scaling.
+    Both are continuous in the request; ``dmax = 0`` is the old yaw scaling, bit for bit.
     """
     lam = 1.0
     top = -1e300
@@ -106,6 +112,8 @@ def yaw_fit(f0, f1, f2, f3, y0, y1, y2, y3, fmin, fmax, dmax):
             lam = min(lam, (fmax + dmax - f) / y)
         elif y < 0.0:
             lam = min(lam, (fmin - f) / y)
+        if dmax <= 0.0:
+            continue                # the old yaw scaling, bit for bit
         for j in range(4):
             g = f0 if j == 0 else (f1 if j == 1 else (f2 if j == 2 else f3))
             z = y0 if j == 0 else (y1 if j == 1 else (y2 if j == 2 else y3))
@@ -192,8 +200,9 @@ def mix(veh, thrust, torque, omega_cmd):
 
     1. if the roll/pitch + thrust part fits, the yaw torque is added with the largest factor in
        [0, 1] that keeps every rotor in range, the collective thrust lowered (never raised) by up
-       to :data:`YAW_MARGIN` of the rotor range where the top binds (:func:`yaw_fit`; PX4's
-       mixer keeps the same yaw margin at full throttle); roll/pitch exact;
+       to :data:`YAW_MARGIN` of the rotor range where the top binds, not below
+       :data:`YAW_THRUST_FLOOR` weights (:func:`yaw_fit`, :func:`yaw_margin`; PX4's mixer keeps
+       the same yaw margin at full throttle); roll/pitch exact;
     2. else yaw is dropped and the collective thrust is shifted by the least amount that fits the
        roll/pitch pattern; if that pattern alone is wider than the rotor range, the roll/pitch
        torque is scaled to the range (its direction kept) and the thrust is the one value that
@@ -268,9 +277,8 @@ def mix(veh, thrust, torque, omega_cmd):
             base = nb
         # largest yaw fraction that fits around the (possibly shifted) thrust/roll/pitch part,
         # the collective lowered by up to YAW_MARGIN of the range where the top binds
-        rspread = max(max(rp0, rp1), max(rp2, rp3)) - min(min(rp0, rp1), min(rp2, rp3))
         lam, d = yaw_fit(base + rp0, base + rp1, base + rp2, base + rp3, yw0, yw1, yw2, yw3,
-                         fmin, fmax, yaw_margin(fmin, fmax, rspread))
+                         fmin, fmax, yaw_margin(fmin, fmax, base, veh[_M] * veh[_G]))
         if d > 0.0:
             base -= d
             sat |= MIX_THRUST

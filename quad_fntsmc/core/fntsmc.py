@@ -487,16 +487,17 @@ def attitude_step(dt, meas, attsp, params, mem, out):
     b1 += params[PA_AINV + 5] * t0 + params[PA_AINV + 6] * t1
     b2 += params[PA_AINV + 9] * t0 + params[PA_AINV + 10] * t1
     b3 += params[PA_AINV + 13] * t0 + params[PA_AINV + 14] * t1
-    # yaw: as much as the plant's mixer can make room for (dynamics.mix: it lowers the collective
-    # by up to YAW_MARGIN of the rotor range where the top binds); the thrust is left to it
+    # yaw: as much as the plant's mixer makes room for (dynamics.mix lowers the collective by up
+    # to YAW_MARGIN of the rotor range where the top binds, not below YAW_THRUST_FLOOR weights);
+    # the thrust is left to it. The yaw adaptation freezes where the yaw needs that room at all
     fmin, fmax = params[PA_FMIN], params[PA_FMAX]
-    spread = max(max(b0, b1), max(b2, b3)) - min(min(b0, b1), min(b2, b3))
-    lam, _ = yaw_fit(b0, b1, b2, b3, params[PA_AINV + 3] * t2, params[PA_AINV + 7] * t2,
-                     params[PA_AINV + 11] * t2, params[PA_AINV + 15] * t2, fmin, fmax,
-                     yaw_margin(fmin, fmax, spread))
-    if lam < 1.0:
-        t2 *= lam
+    if _mix_scale(params, 0.0, 0.0, t2, b0, b1, b2, b3) < 1.0:
         satmask |= 4
+        lam, _ = yaw_fit(b0, b1, b2, b3, params[PA_AINV + 3] * t2, params[PA_AINV + 7] * t2,
+                         params[PA_AINV + 11] * t2, params[PA_AINV + 15] * t2, fmin, fmax,
+                         yaw_margin(fmin, fmax, params[PA_AINV + 0] * thrust,
+                                    params[PA_HOVER]))
+        t2 *= lam
     out[L.O_THRUST] = thrust
     out[1] = t0
     out[2] = t1

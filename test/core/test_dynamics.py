@@ -116,14 +116,15 @@ def test_mix_shifts_thrust_to_keep_roll_pitch_at_full_throttle():
     ai = np.linalg.inv(vp.allocation())
     rp = ai[:, 1:3] @ torque[:2]
     assert t_got == pytest.approx(4 * (vp.rotor_thrust_max - rp.max()), rel=1e-12)  # 24.31 N
-    # opposite yaw would push the top rotor further: thrust priority drops it (this roll/pitch
-    # pattern spans 28 % of the rotor range, more than the yaw margin of 15 %)
-    assert (rp.max() - rp.min()) > D.YAW_MARGIN * vp.rotor_thrust_max
+    # opposite yaw would push the top rotor further: the collective gives way for it (within
+    # YAW_MARGIN of the range: 0.42 N per rotor here); the old mixer dropped this yaw whole
     sat = D.mix(veh, vp.thrust_max, np.array([0.5, 0.2, -0.1]), w)
-    assert sat == D.MIX_ROTOR | D.MIX_THRUST | D.MIX_YAW
+    assert sat == D.MIX_ROTOR | D.MIX_THRUST
     t_got2, tau_got = D.achieved_wrench(veh, w)
-    assert t_got2 == pytest.approx(t_got, rel=1e-12)
-    np.testing.assert_allclose(tau_got, [0.5, 0.2, 0.0], atol=1e-12)
+    give = (rp + ai[:, 3] * -0.1).max() - rp.max()
+    assert 0.0 < give < D.YAW_MARGIN * vp.rotor_thrust_max
+    assert t_got2 == pytest.approx(t_got - 4 * give, rel=1e-12)
+    np.testing.assert_allclose(tau_got, [0.5, 0.2, -0.1], atol=1e-12)
 
 
 def test_mix_scales_roll_pitch_keeping_direction_when_alone_infeasible():
@@ -435,7 +436,7 @@ def test_mix_keeps_a_minimum_yaw_authority_at_full_throttle():
     The collective now gives up to YAW_MARGIN (15 %, PX4's) of the rotor range per rotor for the
     yaw: the whole request while it fits in that margin, else the margin's worth, 30 % of the
     vehicle's largest yaw torque (0.254 of 0.848 N m); reported as MIX_THRUST (+ MIX_YAW when
-    the yaw is still cut). The margin is what the roll/pitch pattern leaves of the 15 %."""
+    the yaw is still cut)."""
     vp = VehicleParams()
     veh = vp.as_array()
     w = np.empty(4)
@@ -456,11 +457,10 @@ def test_mix_keeps_a_minimum_yaw_authority_at_full_throttle():
         np.testing.assert_allclose(tau_got[:2], 0.0, atol=1e-9)
         assert sat & D.MIX_ROTOR and sat & D.MIX_THRUST
         assert bool(sat & D.MIX_YAW) == (abs(tz) > floor)
-    # with roll/pitch at full throttle: roll/pitch exact, the margin shrinks by the width of the
-    # roll/pitch pattern (roll/pitch outrank yaw for it) and the thrust gives no more than that
+    # with roll/pitch at full throttle: roll/pitch exact, the thrust gives no more than the bound
     rng = np.random.default_rng(5)
     ai = np.linalg.inv(vp.allocation())
-    n_give = n_none = 0
+    n_give = 0
     for _ in range(400):
         thrust = rng.uniform(0.85, 1.0) * vp.thrust_max
         torque = rng.uniform(-1, 1, 3) * np.array([0.3, 0.3, 0.8])
@@ -471,7 +471,8 @@ def test_mix_keeps_a_minimum_yaw_authority_at_full_throttle():
             continue
         rp = ai[:, 1:3] @ torque[:2]
         shifted = min(thrust, 4 * (vp.rotor_thrust_max - rp.max()))   # the roll/pitch shift
-        margin = max(D.YAW_MARGIN * rng_f - (rp.max() - rp.min()), 0.0)
+        margin = min(D.YAW_MARGIN * rng_f, shifted / 4 - D.YAW_THRUST_FLOOR * vp.hover_thrust / 4)
+        assert margin > 0.5 * D.YAW_MARGIN * rng_f
         np.testing.assert_allclose(tau_got[:2], torque[:2], atol=1e-9)
         assert shifted - 4 * margin - 1e-9 <= t_got <= shifted + 1e-9
         assert abs(tau_got[2]) <= abs(torque[2]) + 1e-9 and tau_got[2] * torque[2] >= -1e-12
@@ -479,9 +480,35 @@ def test_mix_keeps_a_minimum_yaw_authority_at_full_throttle():
         if t_got < shifted - 1e-9:
             assert sat & D.MIX_THRUST
             n_give += 1
-        elif margin == 0.0 and sat & D.MIX_YAW:
-            n_none += 1
-    assert n_give > 50 and n_none > 50
+    assert n_give > 100
+
+
+@pytest.mark.filterwarnings('ignore:VehicleParams. thrust-to-weight')
+def test_mix_keeps_thrust_over_yaw_on_a_vehicle_without_headroom():
+    """The collective is not lowered for yaw below YAW_THRUST_FLOOR (sqrt 2) weights: the 30 %
+    heavy vehicle of figure8_wind (thrust-to-weight 1.48) at the loops' cap (0.9 of its maximum:
+    1.33 weights) gets the old mixer's answer; at the very top it gives only down to the floor
+    (0.31 of the margin's 1.06 N per rotor). Without the floor the figure8_wind Monte Carlo lost
+    se3 runs (docs/results.md)."""
+    vp = VehicleParams(mass=1.95)
+    veh = vp.as_array()
+    w = np.empty(4)
+    assert vp.thrust_to_weight == pytest.approx(1.478, abs=1e-3)
+    floor_rotor = D.YAW_THRUST_FLOOR * vp.hover_thrust / 4
+    for tz in (0.05, 0.3, -1.0):
+        sat = D.mix(veh, 0.9 * vp.thrust_max, np.array([0.1, -0.05, tz]), w)
+        t_got, tau_got = D.achieved_wrench(veh, w)
+        t_old, yaw_old = _old_mix_yaw(vp, 0.9 * vp.thrust_max, (0.1, -0.05, tz))
+        assert t_got == pytest.approx(t_old, rel=1e-12)
+        assert tau_got[2] == pytest.approx(yaw_old, rel=1e-9, abs=1e-12)
+        assert sat == (0 if yaw_old == tz else D.MIX_ROTOR | D.MIX_YAW)
+        sat = D.mix(veh, vp.thrust_max, np.array([0.0, 0.0, tz]), w)
+        t_got, tau_got = D.achieved_wrench(veh, w)
+        give = vp.thrust_max - t_got
+        assert 0.0 < give <= 4 * (vp.rotor_thrust_max - floor_rotor) * (1 + 1e-12)
+        assert t_got >= D.YAW_THRUST_FLOOR * vp.hover_thrust * (1 - 1e-12)
+        assert tau_got[2] == pytest.approx(tz * min(1.0, give / abs(tz / vp.c_m)), rel=1e-9)
+        assert sat & D.MIX_THRUST
 
 
 def test_mix_is_the_old_mixer_where_the_yaw_fits_or_the_bottom_binds():

@@ -293,9 +293,9 @@ def _climb_and_yaw():
 def test_climb_and_yaw_at_full_throttle_keeps_tracking_yaw(controller, bound):
     """Issue 10, item 7. Yaw RMS over the first 2.5 s was 0.662 (fntsmc_rbfnn), 0.686 (pid),
     0.718 rad (se3) with the old mixer; with the collective giving up to 15 % of the rotor range
-    for yaw (dynamics.YAW_MARGIN, PX4's) 0.565, 0.580, 0.592 rad (bounds about halfway). The
-    mixer flags it (saturated), the thrust it gives stays within the bound, and the climb is
-    still made."""
+    for yaw (dynamics.YAW_MARGIN, PX4's) 0.569, 0.580, 0.592 rad (bounds about halfway; 1.5 kg,
+    thrust-to-weight 1.92: the sqrt(2)-weights floor does not bind). The mixer flags it
+    (saturated), the thrust it gives stays within the bound, and the climb is still made."""
     from scipy.spatial.transform import Rotation
     from quad_fntsmc.core import dynamics
     sc = _climb_and_yaw()
