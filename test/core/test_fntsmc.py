@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
+from quad_fntsmc.core import dynamics as D
 from quad_fntsmc.core import fntsmc as F
 from quad_fntsmc.core import layout as L
 from quad_fntsmc.core.gains import validate_gains
@@ -102,6 +103,7 @@ def test_outputs_within_limits_random_inputs():
     ainv = np.linalg.inv(NOM.allocation())
     tilt_max = 0.6108652381980153
     tmin, tmax = 0.15 * NOM.thrust_max, 0.9 * NOM.thrust_max
+    veh, w, n_give = NOM.as_array(), np.empty(4), 0
     for _ in range(3000):
         meas = np.zeros(L.MEAS_SIZE)
         meas[0:3] = rng.uniform(-5, 5, 3)
@@ -120,10 +122,18 @@ def test_outputs_within_limits_random_inputs():
         assert tmin * (1 - 1e-12) <= attsp[L.SP_THRUST] <= tmax * (1 + 1e-12)
         tau = out[L.O_TORQUE]
         assert np.all(np.abs(tau) <= NOM.torque_max() * (1 + 1e-12))
+        # feasible for the mixer once it lowers the collective by its yaw margin (issue 10):
+        # at most YAW_MARGIN of the range per rotor, and the torque is then realised whole
         f = ainv @ np.r_[out[L.O_THRUST], tau]
-        assert f.min() >= -1e-9 and f.max() <= NOM.rotor_thrust_max * (1 + 1e-9)
+        give = max(f.max() - NOM.rotor_thrust_max, 0.0)
+        assert f.min() >= -1e-9 and give <= D.YAW_MARGIN * NOM.rotor_thrust_max * (1 + 1e-9)
+        sat = D.mix(veh, out[L.O_THRUST], np.ascontiguousarray(tau), w)
+        np.testing.assert_allclose(D.achieved_wrench(veh, w)[1], tau, rtol=0, atol=1e-9)
+        assert not sat & D.MIX_ROLLPITCH
+        n_give += give > 0.0
         assert pinfo[L.PI_WNORM] <= math.sqrt(3) * 30.0 + 1e-9
         assert out[L.O_WNORM] <= math.sqrt(3) * 300.0 + 1e-9
+    assert n_give > 10
 
 
 @pytest.mark.parametrize('where', ['meas', 'ref', 'attsp', 'dt'])
