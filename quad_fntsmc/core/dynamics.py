@@ -35,7 +35,7 @@ import numpy as np
 from quad_fntsmc.core import layout as L
 from quad_fntsmc.core.disturbance import eval_forcing, eval_wind
 from quad_fntsmc.core.mathutil import JIT
-from quad_fntsmc.core.vehicle import ROTOR_SPIN, ROTOR_XY, VEH
+from quad_fntsmc.core.vehicle import ROTOR_SPIN, ROTOR_XY, TWR_ODD, VEH
 
 _M = VEH['mass']
 _IXX = VEH['ixx']
@@ -76,12 +76,12 @@ YAW_MARGIN = 0.15
 (off the collective) to make room for the yaw torque where the top of the range binds; PX4's
 mixer does the same (its minimum yaw margin, 15 % of the output range). Only lowered, never
 raised, and only for yaw: at full throttle the yaw authority does not drop to zero."""
-YAW_THRUST_FLOOR = math.sqrt(2.0)
-"""The collective is not lowered for yaw below this many times the vehicle's weight: the thrust
-that holds altitude at a 45 degree tilt (the baselines' tilt limit, PX4's MPC_TILTMAX_AIR). A
-vehicle whose thrust cap is near its weight (little headroom: thrust-to-weight 1.48 at the
-loops' 0.9 cap is 1.33 weights) keeps the old priority, thrust over yaw; its loops need that
-thrust to hold altitude (docs/results.md, "Mixer at full throttle")."""
+YAW_THRUST_FLOOR = TWR_ODD
+"""The collective is not lowered for yaw below this many times the vehicle's weight (1.5: the
+thrust-to-weight below which ``VehicleParams`` warns of too little margin to tilt and hold
+altitude). A vehicle whose loops' thrust cap is near its weight (the 30 % heavy one of
+figure8_wind: thrust-to-weight 1.48, 0.9 cap = 1.33 weights) keeps the old priority, thrust over
+yaw: its loops need that thrust to hold altitude (docs/results.md, "Mixer at full throttle")."""
 
 
 @numba.njit(**JIT)

@@ -472,7 +472,7 @@ def test_mix_keeps_a_minimum_yaw_authority_at_full_throttle():
         rp = ai[:, 1:3] @ torque[:2]
         shifted = min(thrust, 4 * (vp.rotor_thrust_max - rp.max()))   # the roll/pitch shift
         margin = min(D.YAW_MARGIN * rng_f, shifted / 4 - D.YAW_THRUST_FLOOR * vp.hover_thrust / 4)
-        assert margin > 0.5 * D.YAW_MARGIN * rng_f
+        assert margin > 0.4 * D.YAW_MARGIN * rng_f
         np.testing.assert_allclose(tau_got[:2], torque[:2], atol=1e-9)
         assert shifted - 4 * margin - 1e-9 <= t_got <= shifted + 1e-9
         assert abs(tau_got[2]) <= abs(torque[2]) + 1e-9 and tau_got[2] * torque[2] >= -1e-12
@@ -484,31 +484,31 @@ def test_mix_keeps_a_minimum_yaw_authority_at_full_throttle():
 
 
 @pytest.mark.filterwarnings('ignore:VehicleParams. thrust-to-weight')
-def test_mix_keeps_thrust_over_yaw_on_a_vehicle_without_headroom():
-    """The collective is not lowered for yaw below YAW_THRUST_FLOOR (sqrt 2) weights: the 30 %
-    heavy vehicle of figure8_wind (thrust-to-weight 1.48) at the loops' cap (0.9 of its maximum:
-    1.33 weights) gets the old mixer's answer; at the very top it gives only down to the floor
-    (0.31 of the margin's 1.06 N per rotor). Without the floor the figure8_wind Monte Carlo lost
-    se3 runs (docs/results.md)."""
-    vp = VehicleParams(mass=1.95)
+@pytest.mark.parametrize('mass', [1.95, 1.757])
+def test_mix_keeps_thrust_over_yaw_on_a_vehicle_without_headroom(mass):
+    """The collective is not lowered for yaw below YAW_THRUST_FLOOR (1.5) weights: the 30 %
+    heavy vehicle of figure8_wind (thrust-to-weight 1.48; 1.64 for its lightest Monte Carlo
+    sample) gets the old mixer's answer at the loops' cap (0.9 of its maximum) and, for the
+    heavy one, even at full throttle; the light one gives only down to the floor. With a floor of
+    sqrt(2) weights that sample gave 0.27 N per rotor and se3 lost it (0.06 -> 4.3 m RMSE)."""
+    vp = VehicleParams(mass=mass)
     veh = vp.as_array()
     w = np.empty(4)
-    assert vp.thrust_to_weight == pytest.approx(1.478, abs=1e-3)
     floor_rotor = D.YAW_THRUST_FLOOR * vp.hover_thrust / 4
-    for tz in (0.05, 0.3, -1.0):
-        sat = D.mix(veh, 0.9 * vp.thrust_max, np.array([0.1, -0.05, tz]), w)
-        t_got, tau_got = D.achieved_wrench(veh, w)
-        t_old, yaw_old = _old_mix_yaw(vp, 0.9 * vp.thrust_max, (0.1, -0.05, tz))
-        assert t_got == pytest.approx(t_old, rel=1e-12)
-        assert tau_got[2] == pytest.approx(yaw_old, rel=1e-9, abs=1e-12)
-        assert sat == (0 if yaw_old == tz else D.MIX_ROTOR | D.MIX_YAW)
-        sat = D.mix(veh, vp.thrust_max, np.array([0.0, 0.0, tz]), w)
-        t_got, tau_got = D.achieved_wrench(veh, w)
-        give = vp.thrust_max - t_got
-        assert 0.0 < give <= 4 * (vp.rotor_thrust_max - floor_rotor) * (1 + 1e-12)
-        assert t_got >= D.YAW_THRUST_FLOOR * vp.hover_thrust * (1 - 1e-12)
-        assert tau_got[2] == pytest.approx(tz * min(1.0, give / abs(tz / vp.c_m)), rel=1e-9)
-        assert sat & D.MIX_THRUST
+    for thrust in (0.9 * vp.thrust_max, vp.thrust_max):
+        for tz in (0.05, 0.3, -1.0):
+            sat = D.mix(veh, thrust, np.array([0.0, 0.0, tz]), w)
+            t_got, tau_got = D.achieved_wrench(veh, w)
+            t_old, yaw_old = _old_mix_yaw(vp, thrust, (0.0, 0.0, tz))
+            if thrust / 4 <= floor_rotor:                      # the old mixer, whole
+                assert t_got == pytest.approx(t_old, rel=1e-12)
+                assert tau_got[2] == pytest.approx(yaw_old, rel=1e-9, abs=1e-12)
+                assert sat == (0 if yaw_old == tz else D.MIX_ROTOR | D.MIX_YAW)
+            else:                                              # down to the floor, no lower
+                assert t_got >= D.YAW_THRUST_FLOOR * vp.hover_thrust * (1 - 1e-12)
+                assert abs(tau_got[2]) > abs(yaw_old) and sat & D.MIX_THRUST
+    assert (0.9 * vp.thrust_max < D.YAW_THRUST_FLOOR * vp.hover_thrust
+            and (vp.thrust_max < D.YAW_THRUST_FLOOR * vp.hover_thrust) == (mass == 1.95))
 
 
 def test_mix_is_the_old_mixer_where_the_yaw_fits_or_the_bottom_binds():

@@ -288,13 +288,13 @@ def _climb_and_yaw():
         initial_state=State(position=(0.0, 0.0, 1.0)), duration=4.0, metric_start=0.0)
 
 
-@pytest.mark.parametrize('controller,bound', [('fntsmc_rbfnn', 0.61), ('pid', 0.63),
-                                              ('se3', 0.655)])
+@pytest.mark.parametrize('controller,bound', [('fntsmc_rbfnn', 0.62), ('pid', 0.64),
+                                              ('se3', 0.67)])
 def test_climb_and_yaw_at_full_throttle_keeps_tracking_yaw(controller, bound):
     """Issue 10, item 7. Yaw RMS over the first 2.5 s was 0.662 (fntsmc_rbfnn), 0.686 (pid),
     0.718 rad (se3) with the old mixer; with the collective giving up to 15 % of the rotor range
-    for yaw (dynamics.YAW_MARGIN, PX4's) 0.569, 0.580, 0.592 rad (bounds about halfway; 1.5 kg,
-    thrust-to-weight 1.92: the sqrt(2)-weights floor does not bind). The mixer flags it
+    for yaw (dynamics.YAW_MARGIN, PX4's), not below 1.5 weights (YAW_THRUST_FLOOR; 1.5 kg,
+    thrust-to-weight 1.92) 0.584, 0.595, 0.624 rad (bounds about halfway). The mixer flags it
     (saturated), the thrust it gives stays within the bound, and the climb is still made."""
     from scipy.spatial.transform import Rotation
     from quad_fntsmc.core import dynamics
