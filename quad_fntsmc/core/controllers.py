@@ -85,20 +85,23 @@ def _family(kind):
 
 
 def position_step_of(kind, dt, meas, ref, params, mem, attsp, pinfo):
-    """:func:`position_step` for compiled callers, without its own compiled level (numba
+    """:func:`position_step` for compiled callers, without a compiled level of its own (numba
     compiles every ``njit`` level on its own, callees included: one level less is less
-    compilation). Not callable from Python."""
-    raise NotImplementedError
+    compilation). From Python (or with ``NUMBA_DISABLE_JIT``) it dispatches at run time."""
+    _family(int(kind)).position_step(dt, meas, ref, params, mem, attsp, pinfo)
 
 
 def attitude_step_of(kind, dt, meas, attsp, params, mem, out):
     """:func:`attitude_step` for compiled callers (see :func:`position_step_of`)."""
-    raise NotImplementedError
+    _family(int(kind)).attitude_step(dt, meas, attsp, params, mem, out)
 
 
 def attitude_rates_step_of(kind, dt, meas, attsp, params, mem, rout):
     """:func:`attitude_rates_step` for compiled callers (see :func:`position_step_of`)."""
-    raise NotImplementedError
+    if int(kind) == 3:
+        rout[:] = 0.0
+    else:
+        _family(int(kind)).attitude_rates_step(dt, meas, attsp, params, mem, rout)
 
 
 # a literal kind (Kind) compiles its controller's half alone, any other integer every branch

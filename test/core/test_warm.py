@@ -76,3 +76,32 @@ def test_warm_rejects_an_unknown_controller():
                           'nope'], capture_output=True, text=True, timeout=300)
     assert res.returncode == 2
     assert "unknown controller(s) ['nope']" in res.stderr
+
+
+def test_the_compiled_dispatch_runs_from_python_too():
+    """position_step_of & co. (compiled callers' dispatch) also run as plain Python, as they do
+    under NUMBA_DISABLE_JIT: the family's kernel for a Kind or an int, se3 without rates."""
+    import numpy as np
+
+    from quad_fntsmc.core import layout as L, pid
+    from quad_fntsmc.core.controllers import (KERNEL_KIND, Kind, attitude_rates_step_of,
+                                              make_position_controller, position_step_of)
+    from quad_fntsmc.core.types import Reference, State
+    ctrl = make_position_controller('pid')
+    meas = State(position=(0.1, 0.0, 1.0)).to_meas(True)
+    ref = Reference(position=(0.0, 0.0, 1.0)).to_array(np.zeros(L.REF_SIZE))
+    outs = []
+    for step, kind in ((pid.position_step, None), (position_step_of, KERNEL_KIND['pid']),
+                       (position_step_of, 2)):
+        attsp, pinfo, mem = np.zeros(L.ATTSP_SIZE), np.zeros(L.PINFO_SIZE), ctrl.mem * 0.0
+        args = (0.01, meas, ref, ctrl.params, mem, attsp, pinfo)
+        if kind is None:
+            step(*args)
+        else:
+            step(kind, *args)
+        outs.append(np.concatenate([attsp, pinfo]))
+    assert np.array_equal(outs[0], outs[1]) and np.array_equal(outs[0], outs[2])
+    rout = np.ones(L.RATES_OUT_SIZE)
+    attitude_rates_step_of(Kind(3), 0.002, meas, np.zeros(L.ATTSP_SIZE), np.zeros(1),
+                           np.zeros(1), rout)
+    assert not rout.any()
