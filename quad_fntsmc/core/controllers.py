@@ -56,7 +56,8 @@ class Kind:
     Passed for ``kind`` to :func:`position_step`, :func:`attitude_step`,
     :func:`attitude_rates_step`, :func:`cascade_step` or ``sim.simulate_one``, numba types it as
     ``Literal[int]``: the kernel is compiled with that controller's half only (a plain int
-    compiles every controller's branch, several times the compile time). Same values either way.
+    compiles every controller's branch: a cold hover sim compiled 45 CPU s instead of 25, see
+    README, Start-up). Same values either way.
     """
 
     __slots__ = ('value', '_numba_type_')
