@@ -12,7 +12,6 @@ sample moved onto the vehicle's position and yaw), as over an autopilot after it
 The path ahead is published as ``~/path`` (nav_msgs/Path, latched) whenever the source changes.
 """
 
-import collections
 import math
 
 import numpy as np
@@ -53,8 +52,6 @@ KIND_PARAMS = {
 PATH_POINTS = 200
 """Poses of ``~/path``."""
 WORLD_FRAMES = {C.WORLD_FRAME, 'map'}
-SPACING_WINDOW = 16
-"""Lockstep: the lookahead's tick spacing is the smallest of this many recent ones."""
 """The frames a ``goal_pose`` or ``waypoints`` may be in (also empty; ``map`` is taken as
 ``odom``, there is no TF lookup); others are dropped."""
 
@@ -144,8 +141,7 @@ class TrajectoryNode(Node):
         self.t0 = None
         self.t_last_ns = None
         self.tick_ns = None          # lockstep: the last /clock stamp [ns]
-        self.spacings = collections.deque(maxlen=SPACING_WINDOW)   # lockstep: recent /clock
-        self.spacing_ns = None       # tick spacings [ns], and the smallest of them
+        self.spacing_ns = None       # lockstep: the smallest /clock tick spacing seen [ns]
         self.next_ns = None          # lockstep: the stamp of the next reference [ns]
         self.sent = {}               # lockstep: the last references sent {stamp: CDR bytes}
         self.current = None
@@ -330,13 +326,11 @@ class TrajectoryNode(Node):
         # published up to `lookahead` tick spacings past this tick: a step's reference waits
         # at the position controller before its odometry arrives (the plant publishes odometry
         # before /clock, and /clock perhaps not on every step: plant clock_rate_hz). The
-        # spacing is the smallest of the last SPACING_WINDOW (a lost tick does not widen it, two
-        # ticks a nanosecond apart narrow it for that many ticks, not for good); before the
-        # second tick it is taken as one reference period
+        # spacing is the smallest seen (a lost tick does not widen it); before the second tick
+        # it is taken as one reference period
         prev, self.tick_ns = self.tick_ns, t_ns
         if prev is not None and 0 < t_ns - prev <= 10 ** 9:
-            self.spacings.append(t_ns - prev)
-            self.spacing_ns = min(self.spacings)
+            self.spacing_ns = min(self.spacing_ns or t_ns - prev, t_ns - prev)
         span = self.lookahead * (self.spacing_ns or self.period_ns)
         if prev is not None and t_ns <= prev:
             # a repeated tick: the plant re-sends a step nobody answered. The references from

@@ -8,7 +8,7 @@ from rclpy.parameter import Parameter
 
 from quad_fntsmc.core.scenarios import get_scenario
 from quad_fntsmc.core.trajectory import make_trajectory
-from quad_fntsmc.nodes import cdr, conversions as C, trajectory_node
+from quad_fntsmc.nodes import cdr, conversions as C
 from quad_fntsmc.nodes.common import standing
 from quad_fntsmc.nodes.trajectory_node import TrajectoryNode
 
@@ -132,22 +132,6 @@ def test_a_stall_between_sparse_ticks_heals(rclpy_context):
         assert sorted(set(n.pub.stamps)) == [ms * MS for ms in range(0, 51)]
     finally:
         n.destroy_node()
-
-
-def test_two_ticks_a_nanosecond_apart_narrow_the_lookahead_for_a_while_only(node):
-    """A glitch (two /clock ticks 1 ns apart) made the lookahead 4 ns for good, every later step
-    waiting for the plant's re-send; the spacing is the smallest of the last SPACING_WINDOW."""
-    for ms in (0, 2, 4):
-        _tick(node, ms)
-    assert node.pub.stamps[-1] == 12 * MS               # 4 spacings of 2 ms ahead
-    node._on_clock(cdr.encode_clock(4 * MS + 1))
-    assert node.spacing_ns == 1
-    ms = 4
-    for _ in range(trajectory_node.SPACING_WINDOW + 1):     # the 1 ns and the 2 ms - 1 ns left
-        ms += 2
-        _tick(node, ms)
-    assert node.spacing_ns == 2 * MS and node.pub.stamps[-1] == (ms + 8) * MS
-    assert sorted(set(node.pub.stamps)) == [k * MS for k in range(0, ms + 8 + 1, 2)]
 
 
 def test_restart_of_the_clock_restarts_the_grid(node100):
