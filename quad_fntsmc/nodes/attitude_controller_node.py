@@ -146,11 +146,9 @@ class AttitudeControllerNode(ControllerNode):
     def _update_mode(self):
         now = self._now()
         if not self.odom_wd.fresh(now):
-            self.mode.set(M.BLIND_DESCENT, now, self.odom_wd.stale_reason(now, 'odometry'),
-                          self.odom_wd.last is None)
+            self.mode.stale(M.BLIND_DESCENT, now, self.odom_wd, 'odometry')
         elif not self.input_wd.fresh(now):
-            self.mode.set(M.LEVEL_DESCENT, now, self.input_wd.stale_reason(now, 'setpoint'),
-                          self.input_wd.last is None)
+            self.mode.stale(M.LEVEL_DESCENT, now, self.input_wd, 'setpoint')
         else:
             self.mode.set(M.NOMINAL, now)
         return self.mode.mode

@@ -145,6 +145,11 @@ class ModeLog:
                         throttle_duration_sec=2.0)
         return False
 
+    def stale(self, mode, t, watchdog, what):
+        """:meth:`set` ``mode`` because the input ``what`` of ``watchdog`` is stale at ``t``
+        (waiting when it never arrived)."""
+        return self.set(mode, t, watchdog.stale_reason(t, what), watchdog.last is None)
+
     def duration(self, t):
         """Time [s] spent in the current mode."""
         return 0.0 if self.since is None else t - self.since

@@ -163,15 +163,13 @@ class PositionControllerNode(ControllerNode):
             blind = self.mode.mode in (M.BLIND_HOLD, M.BLIND_LAND)
             land = blind and (self.mode.mode == M.BLIND_LAND or
                               self.mode.duration(now) >= self.cfg.hold_time_s)
-            self.mode.set(M.BLIND_LAND if land else M.BLIND_HOLD, now,
-                          self.odom_wd.stale_reason(now, 'odometry'), self.odom_wd.last is None)
+            self.mode.stale(M.BLIND_LAND if land else M.BLIND_HOLD, now, self.odom_wd, 'odometry')
         elif not self.input_wd.fresh(now):
             if self.mode.mode != M.HOLD:
                 src = self.ref if self.ref is not None else \
                     Reference(self.state.position, yaw=self.yaw)
                 self.hold_ref = Reference(src.position, yaw=src.yaw)
-            self.mode.set(M.HOLD, now, self.input_wd.stale_reason(now, 'reference'),
-                          self.input_wd.last is None)
+            self.mode.stale(M.HOLD, now, self.input_wd, 'reference')
         else:
             self.mode.set(M.NOMINAL, now)
         return self.mode.mode

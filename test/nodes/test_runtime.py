@@ -14,6 +14,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from conftest import start_graph
 
+from quad_fntsmc.mavlink.frames import tilt_angle
+
 
 def latest_position(probe, topic):
     msgs = probe.get(topic)
@@ -95,11 +97,13 @@ def test_hover_goal_pose_and_runtime_gains(launch, probe, tmp_path):
                GetParameters.Request(names=['limits.tilt_max']))
     assert math.isclose(got.values[0].double_value, 0.05)
     tilts, commanded = [], []
+    def tilt(q):
+        return tilt_angle(q.x, q.y, q.z, q.w)
     probe.node.create_subscription(Odometry, truth, lambda m: tilts.append(
-        _tilt(m.pose.pose.orientation)), 10)
+        tilt(m.pose.pose.orientation)), 10)
     probe.node.create_subscription(
         MultiDOFJointTrajectory, f'{ns}/attitude_setpoint', lambda m: commanded.append(
-            _tilt(m.points[0].transforms[0].rotation)), 10)
+            tilt(m.points[0].transforms[0].rotation)), 10)
     goal.pose.position.x = -1.0
     goal_pub.publish(goal)
     time.sleep(3.0)
@@ -107,11 +111,6 @@ def test_hover_goal_pose_and_runtime_gains(launch, probe, tmp_path):
     assert 0.049 < max(commanded) <= 0.05 + 1e-9, max(commanded)       # reached, never passed
     assert np.percentile(tilts, 90) < 0.055, np.percentile(tilts, 90)
     assert max(tilts) < 0.25, max(tilts)
-
-
-def _tilt(q):
-    """Tilt [rad] of an attitude quaternion's body z axis from the world's (any yaw)."""
-    return 2 * math.asin(min(1.0, math.hypot(q.x, q.y)))
 
 
 def test_failsafes_on_lost_odometry_and_nan_input(launch, probe, tmp_path):
