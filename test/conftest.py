@@ -1,8 +1,21 @@
-"""Session-wide fixtures: one isolated ROS 2 domain id for every test that starts nodes."""
+"""Session-wide fixtures: one isolated ROS 2 domain id for every test that starts nodes; SIGINT
+as at a terminal."""
+
+import signal
 
 import pytest
 
 from quad_fntsmc.domain import lock_domain_id
+
+
+def pytest_configure(config):
+    """Ctrl-C as at a terminal: a pytest started in the background by a shell without job control
+    (``cmd &`` in a script, ``nohup``) inherits SIGINT *ignored*, and so does every child it
+    starts; the tests that press Ctrl-C (on a Dask client, on a node's or the emulator's
+    command line) would then see nothing happen. A handled signal is reset to its default in a
+    child at exec, so each child gets Python's KeyboardInterrupt again."""
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope='session')

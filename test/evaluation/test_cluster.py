@@ -180,10 +180,6 @@ def test_a_worker_killed_mid_run_gives_the_complete_result(cluster):
     assert pid not in client.run(os.getpid).values()
 
 
-@pytest.mark.skip(reason='open defect: on a clean clone (.ci/run) the SIGINT never reached the '
-                         'client as KeyboardInterrupt, also in a pytest process of its own; it '
-                         'passes in the development venv. Cause not found (stop note of '
-                         '2026-12-17)')
 def test_ctrl_c_cancels_every_future_and_stops_the_running_chunks(cluster):
     """SIGINT while both workers fly a chunk of 320 runs (>= 2.5 s each on a free core): the
     client raises KeyboardInterrupt, the scheduler forgets every task, both running chunks stop

@@ -377,10 +377,6 @@ def test_faults_mute_drop_duplicate_delay(make):
     assert emulator.counters['dropped_in'] >= 1 and emulator.counters['muted'] > 0
 
 
-@pytest.mark.skip(reason='open defect: on a clean clone (.ci/run) the emulator did not stop on '
-                         'SIGINT within 15 s in the suite\'s process (since the cluster extra '
-                         'and this session\'s changes); alone it passes. Cause not found (stop '
-                         'note of 2026-12-17)')
 def test_the_command_line_runs_until_ctrl_c():
     port = free_port()
     client = Client(port)
