@@ -113,6 +113,19 @@ def _add_cluster(p):
                    help='seconds to reach the scheduler and see a worker (default 10)')
 
 
+def _warm(args):
+    from quad_fntsmc.core import jitcache, warm
+    from quad_fntsmc.core.controllers import CONTROLLER_NAMES
+    names = CONTROLLER_NAMES if args.controller == 'all' else \
+        tuple(n.strip() for n in args.controller.split(',') if n.strip())
+    print(f'compiling the kernels into {jitcache.configure()} (loaded when already there)',
+          file=sys.stderr)
+    total = warm.warm(names, offline_sim=not args.no_sim, node_graph=not args.no_graph,
+                      report=lambda line: print(line, file=sys.stderr))
+    print(f'kernels ready after {total:.1f} s', file=sys.stderr)
+    return 0
+
+
 def _launch(argv):
     from quad_fntsmc import launcher
     return launcher.main(argv)
@@ -154,6 +167,11 @@ def build_parser():
     p.add_argument('--json', action='store_true', help='print one JSON object')
     p.add_argument('--no-progress', action='store_true')
     _add_cluster(p)
+    p = sub.add_parser('warm', help='compile the kernels of sim and of the node graph into the '
+                       'cache (scripts/setup.sh runs it)')
+    p.add_argument('--controller', default='fntsmc_rbfnn', help='NAME[,NAME...] or all')
+    p.add_argument('--no-sim', action='store_true', help='not the offline simulator\'s kernel')
+    p.add_argument('--no-graph', action='store_true', help='not the node graph\'s kernels')
     p = sub.add_parser('report', help='regenerate docs/results.md and its figures')
     p.add_argument('--out', default='docs/results', help='figure folder; markdown = OUT.md')
     p.add_argument('--runs', type=int, default=1000, help='Monte Carlo runs (figure8_wind)')
@@ -193,7 +211,7 @@ def main(argv=None):
             return _launch(argv[1:])
         args = build_parser().parse_args(argv)
         return {'sim': _sim, 'montecarlo': _montecarlo, 'report': _report,
-                'tune': _tune}[args.command](args)
+                'tune': _tune, 'warm': _warm}[args.command](args)
     except QuadFntsmcError as exc:
         print(f'quad-fntsmc: error: {exc}', file=sys.stderr)
         return 2

@@ -3,8 +3,8 @@
 Each node runs as ``python -m quad_fntsmc.nodes.<module> --ros-args --params-file FILE
 -r __ns:=NS -p ...`` (works from a source checkout and from an install). The launcher
 
-- warms the numba cache first (one controller update, one plant step) so the four children load
-  compiled kernels instead of compiling them at the same time;
+- warms the numba cache first (the controller's halves and one plant step, as the nodes call
+  them) so the four children load compiled kernels instead of compiling them at the same time;
 - puts each child in its own process group (a terminal Ctrl-C reaches only the launcher, which
   then stops the children in order) with ``PR_SET_PDEATHSIG`` on Linux (a launcher killed
   outright still takes its children with it);
@@ -407,22 +407,17 @@ def child_env():
 
 
 def warm_numba_cache(cfg):
-    """Compile (or load from cache) the kernels once here so the children only load them."""
+    """Compile (or load from cache) the nodes' kernels once here so the children only load them
+    (``core.warm.graph``: the controller's halves and the plant, as the nodes call them)."""
     import numpy as np
-    from quad_fntsmc.core.controllers import make_controller
-    from quad_fntsmc.core.types import Reference, State
-    ctrl = make_controller(cfg.controller)
-    ctrl.update(0.0, State(position=(0.0, 0.0, 1.0)), Reference(position=(0.0, 0.0, 1.0)))
+    from quad_fntsmc.core import warm
     try:
-        from quad_fntsmc.core.sim import Plant
-        plant = Plant(vehicle=cfg.vehicle)
-        plant.step(cfg.vehicle.mass * 9.81, np.zeros(3), 0.002)
-        plant.measure()
+        warm.graph(cfg.controller, cfg.vehicle, cfg.level if cfg.backend == 'sim' else 'wrench')
         if cfg.scenario:
             from quad_fntsmc.core.scenarios import get_scenario
             get_scenario(cfg.scenario).trajectory.sample(np.array([0.0]))
     except Exception as exc:  # noqa: BLE001 - warming is best effort; the nodes report errors
-        print(f'quad-fntsmc launch: warning: warming the plant kernels failed: {exc}',
+        print(f'quad-fntsmc launch: warning: warming the kernels failed: {exc}',
               file=sys.stderr)
 
 

@@ -11,5 +11,6 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[ros,mavlink,test,cluster]"
-# compile the numba kernels once (cached next to the sources) so nodes start fast
-.venv/bin/python -c "from quad_fntsmc.core import sim, scenarios; sim.run(scenarios.get_scenario('hover').with_(duration=6.0), 'fntsmc_rbfnn', log=False)"
+# compile the numba kernels once (cached under ~/.cache/quad_fntsmc, keyed by the core sources):
+# quad-fntsmc sim's and the node graph's (the quick start's flight then only loads them)
+.venv/bin/quad-fntsmc warm

@@ -9,6 +9,9 @@ import yaml
 from quad_fntsmc.errors import ConfigError
 
 ENV_CONFIG_DIR = 'QUAD_FNTSMC_CONFIG_DIR'
+_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+"""libyaml's safe loader when PyYAML has it (same values, ten times faster: a controller reads
+its gain file several times while it is built), else the pure-Python one."""
 
 
 def config_dirs():
@@ -46,7 +49,7 @@ def load_yaml(path):
         msg = f'{path}: cannot read ({exc.strerror})'
         raise ConfigError(msg) from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_LOADER)     # a safe loader (no Python objects)
     except yaml.YAMLError as exc:
         mark = getattr(exc, 'problem_mark', None)
         where = f' line {mark.line + 1}' if mark is not None else ''

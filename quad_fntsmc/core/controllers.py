@@ -19,6 +19,8 @@ import math
 
 import numba
 import numpy as np
+from numba import types
+from numba.extending import overload
 
 from quad_fntsmc.core import fntsmc, layout as L, pid, schedule, se3
 from quad_fntsmc.core.config import find_config_file, load_yaml
@@ -48,39 +50,142 @@ DT_MAX = 0.05
 
 # ---------------------------------------------------------------------------------------------
 # compiled dispatch: one entry point per half, selected by the controller kind
+class Kind:
+    """A controller kind (:data:`KIND`) that the compiled kernels see as a constant.
+
+    Passed for ``kind`` to :func:`position_step`, :func:`attitude_step`,
+    :func:`attitude_rates_step`, :func:`cascade_step` or ``sim.simulate_one``, numba types it as
+    ``Literal[int]``: the kernel is compiled with that controller's half only (a plain int
+    compiles every controller's branch: a cold hover sim compiled 45 CPU s instead of 25, see
+    README, Start-up). Same values either way.
+    """
+
+    __slots__ = ('value', '_numba_type_')
+
+    def __init__(self, value):
+        self.value = int(value)
+        self._numba_type_ = types.IntegerLiteral(self.value)
+
+    def __index__(self):
+        return self.value
+
+    __int__ = __index__
+
+    def __repr__(self):
+        return f'Kind({self.value})'
+
+
+KERNEL_KIND = {name: Kind(KIND['fntsmc_rbfnn'] if name == 'fntsmc' else k)
+               for name, k in KIND.items()}
+"""The :class:`Kind` to pass to the kernels for each controller name (``fntsmc`` runs the
+``fntsmc_rbfnn`` code with the networks off by its gains: one compiled kernel for both)."""
+
+
+def _family(kind):
+    return pid if kind == 2 else (se3 if kind == 3 else fntsmc)
+
+
+def position_step_of(kind, dt, meas, ref, params, mem, attsp, pinfo):
+    """:func:`position_step` for compiled callers, without a compiled level of its own (numba
+    compiles every ``njit`` level on its own, callees included: one level less is less
+    compilation). From Python (or with ``NUMBA_DISABLE_JIT``) it dispatches at run time."""
+    _family(int(kind)).position_step(dt, meas, ref, params, mem, attsp, pinfo)
+
+
+def attitude_step_of(kind, dt, meas, attsp, params, mem, out):
+    """:func:`attitude_step` for compiled callers (see :func:`position_step_of`)."""
+    _family(int(kind)).attitude_step(dt, meas, attsp, params, mem, out)
+
+
+def attitude_rates_step_of(kind, dt, meas, attsp, params, mem, rout):
+    """:func:`attitude_rates_step` for compiled callers (see :func:`position_step_of`)."""
+    if int(kind) == 3:
+        rout[:] = 0.0
+    else:
+        _family(int(kind)).attitude_rates_step(dt, meas, attsp, params, mem, rout)
+
+
+# a literal kind (Kind) compiles its controller's half alone, any other integer every branch
+@overload(position_step_of, prefer_literal=True, inline='always')
+def _ol_position_step_of(kind, dt, meas, ref, params, mem, attsp, pinfo):
+    if isinstance(kind, types.IntegerLiteral):
+        step = _family(kind.literal_value).position_step
+
+        def one(kind, dt, meas, ref, params, mem, attsp, pinfo):
+            step(dt, meas, ref, params, mem, attsp, pinfo)
+        return one
+
+    def every(kind, dt, meas, ref, params, mem, attsp, pinfo):
+        if kind == 2:
+            pid.position_step(dt, meas, ref, params, mem, attsp, pinfo)
+        elif kind == 3:
+            se3.position_step(dt, meas, ref, params, mem, attsp, pinfo)
+        else:
+            fntsmc.position_step(dt, meas, ref, params, mem, attsp, pinfo)
+    return every
+
+
+@overload(attitude_step_of, prefer_literal=True, inline='always')
+def _ol_attitude_step_of(kind, dt, meas, attsp, params, mem, out):
+    if isinstance(kind, types.IntegerLiteral):
+        step = _family(kind.literal_value).attitude_step
+
+        def one(kind, dt, meas, attsp, params, mem, out):
+            step(dt, meas, attsp, params, mem, out)
+        return one
+
+    def every(kind, dt, meas, attsp, params, mem, out):
+        if kind == 2:
+            pid.attitude_step(dt, meas, attsp, params, mem, out)
+        elif kind == 3:
+            se3.attitude_step(dt, meas, attsp, params, mem, out)
+        else:
+            fntsmc.attitude_step(dt, meas, attsp, params, mem, out)
+    return every
+
+
+@overload(attitude_rates_step_of, prefer_literal=True, inline='always')
+def _ol_attitude_rates_step_of(kind, dt, meas, attsp, params, mem, rout):
+    if isinstance(kind, types.IntegerLiteral):
+        if kind.literal_value == 3:
+            def none(kind, dt, meas, attsp, params, mem, rout):
+                for k in range(L.RATES_OUT_SIZE):
+                    rout[k] = 0.0
+            return none
+        step = _family(kind.literal_value).attitude_rates_step
+
+        def one(kind, dt, meas, attsp, params, mem, rout):
+            step(dt, meas, attsp, params, mem, rout)
+        return one
+
+    def every(kind, dt, meas, attsp, params, mem, rout):
+        if kind == 2:
+            pid.attitude_rates_step(dt, meas, attsp, params, mem, rout)
+        elif kind == 3:
+            for k in range(L.RATES_OUT_SIZE):
+                rout[k] = 0.0
+        else:
+            fntsmc.attitude_rates_step(dt, meas, attsp, params, mem, rout)
+    return every
+
+
 @numba.njit(**JIT)
 def position_step(kind, dt, meas, ref, params, mem, attsp, pinfo):
-    """Run the position half of controller ``kind`` (see :data:`KIND`)."""
-    if kind == 2:
-        pid.position_step(dt, meas, ref, params, mem, attsp, pinfo)
-    elif kind == 3:
-        se3.position_step(dt, meas, ref, params, mem, attsp, pinfo)
-    else:
-        fntsmc.position_step(dt, meas, ref, params, mem, attsp, pinfo)
+    """Run the position half of controller ``kind`` (see :data:`KIND`, :class:`Kind`)."""
+    position_step_of(kind, dt, meas, ref, params, mem, attsp, pinfo)
 
 
 @numba.njit(**JIT)
 def attitude_step(kind, dt, meas, attsp, params, mem, out):
-    """Run the attitude half of controller ``kind`` (see :data:`KIND`)."""
-    if kind == 2:
-        pid.attitude_step(dt, meas, attsp, params, mem, out)
-    elif kind == 3:
-        se3.attitude_step(dt, meas, attsp, params, mem, out)
-    else:
-        fntsmc.attitude_step(dt, meas, attsp, params, mem, out)
+    """Run the attitude half of controller ``kind`` (see :data:`KIND`, :class:`Kind`)."""
+    attitude_step_of(kind, dt, meas, attsp, params, mem, out)
 
 
 @numba.njit(**JIT)
 def attitude_rates_step(kind, dt, meas, attsp, params, mem, rout):
     """Run the rates output of the attitude half of controller ``kind`` (fntsmc family or pid;
     se3 has none: invalid output, zero rates, thrust 0)."""
-    if kind == 2:
-        pid.attitude_rates_step(dt, meas, attsp, params, mem, rout)
-    elif kind == 3:
-        for k in range(L.RATES_OUT_SIZE):
-            rout[k] = 0.0
-    else:
-        fntsmc.attitude_rates_step(dt, meas, attsp, params, mem, rout)
+    attitude_rates_step_of(kind, dt, meas, attsp, params, mem, rout)
 
 
 # the cascade's work array: the halves' kernel buffers and the cascade's setpoint and info, one
@@ -142,7 +247,7 @@ def cascade_step(kind, run_position, dt_p, dt_a, adapt, p, v, q, w, rp, rv, ra, 
         ref[L.RYAW] = yaw
         ref[L.RYAW_RATE] = yaw_rate
         ref[L.RYAW_ACC] = yaw_acc
-        position_step(kind, dt_p, pmeas, ref, pparams, pmem, psp, pinfo)
+        position_step_of(kind, dt_p, pmeas, ref, pparams, pmem, psp, pinfo)
         for k in range(L.ATTSP_SIZE):
             sp[k] = psp[k]
         for k in range(L.PINFO_SIZE):
@@ -151,7 +256,7 @@ def cascade_step(kind, run_position, dt_p, dt_a, adapt, p, v, q, w, rp, rv, ra, 
     for k in range(L.ATTSP_SIZE):
         asp[k] = sp[k]
     asp[L.SP_VALID] = 1.0 if sp[L.SP_VALID] > 0.5 else 0.0
-    attitude_step(kind, dt_a, ameas, asp, aparams, amem, aout)
+    attitude_step_of(kind, dt_a, ameas, asp, aparams, amem, aout)
 
 
 RATE_OUTPUT_NAMES = ('fntsmc_rbfnn', 'fntsmc', 'pid')
@@ -303,8 +408,8 @@ class PositionController(_Half):
         """One step at time ``t`` [s]: state and reference in, attitude setpoint out."""
         state.to_meas(adapt, self._meas)
         ref.to_array(self._ref)
-        position_step(self.kind, self._dt(t), self._meas, self._ref, self.params, self.mem,
-                      self._attsp, self._pinfo)
+        self._module.position_step(self._dt(t), self._meas, self._ref, self.params, self.mem,
+                                   self._attsp, self._pinfo)
         return AttitudeSetpoint.from_array(self._attsp), PositionInfo.from_array(self._pinfo)
 
 
@@ -332,8 +437,8 @@ class AttitudeController(_Half):
         """One step at time ``t`` [s]: state and attitude setpoint in, thrust + torque out."""
         state.to_meas(adapt, self._meas)
         setpoint.to_array(self._attsp)
-        attitude_step(self.kind, self._dt(t), self._meas, self._attsp, self.params, self.mem,
-                      self._out)
+        self._module.attitude_step(self._dt(t), self._meas, self._attsp, self.params, self.mem,
+                                   self._out)
         return Command.from_array(self._out)
 
     def rates(self, t, state, setpoint, adapt=True):
@@ -346,8 +451,8 @@ class AttitudeController(_Half):
             raise ConfigError(msg)
         state.to_meas(adapt, self._meas)
         setpoint.to_array(self._attsp)
-        attitude_rates_step(self.kind, self._dt(t), self._meas, self._attsp, self.params,
-                            self.mem, self._rout)
+        self._module.attitude_rates_step(self._dt(t), self._meas, self._attsp, self.params,
+                                         self.mem, self._rout)
         return RatesCommand.from_array(self._rout)
 
 

@@ -23,8 +23,8 @@ import numba
 import numpy as np
 
 from quad_fntsmc.core import dynamics, layout as L
-from quad_fntsmc.core.controllers import (KIND, attitude_step, make_controller,
-                                          position_step)
+from quad_fntsmc.core.controllers import (KERNEL_KIND, attitude_step_of, make_controller,
+                                          position_step_of)
 from quad_fntsmc.core.disturbance import Disturbance
 from quad_fntsmc.core.mathutil import JIT, gauss
 from quad_fntsmc.core.types import State
@@ -137,8 +137,8 @@ def simulate_one(kind, x, veh, dist, noise, seed, pos_params, pos_mem, att_param
         ref = ref_table[k]
         measure(x, noise, seed, k, meas)
         if k % pos_every == 0:
-            position_step(kind, dt_pos, meas, ref, pos_params, pos_mem, attsp, pinfo)
-        attitude_step(kind, dt_ctrl, meas, attsp, att_params, att_mem, out)
+            position_step_of(kind, dt_pos, meas, ref, pos_params, pos_mem, attsp, pinfo)
+        attitude_step_of(kind, dt_ctrl, meas, attsp, att_params, att_mem, out)
         thrust = out[L.O_THRUST]
         sat_mix = dynamics.mix(veh, thrust, out[L.O_TORQUE], omega)
         # figures
@@ -330,7 +330,7 @@ def run(scenario, controller='fntsmc_rbfnn', gains=None, log=True, seed=None):
     logbuf = np.zeros((n_ctrl if log else 0, LOG_SIZE))
     seed = scenario.seed if seed is None else seed
     wall = time.perf_counter()
-    n = simulate_one(KIND[controller], x, scenario.vehicle.as_array(),
+    n = simulate_one(KERNEL_KIND[controller], x, scenario.vehicle.as_array(),
                      scenario.disturbance.as_array(), scenario.noise.as_array(),
                      seed, ctrl.position.params, ctrl.position.mem, ctrl.attitude.params,
                      ctrl.attitude.mem, ref_table, dt_phys, ctrl_every, pos_every,
@@ -483,7 +483,7 @@ def run_batch(scenario, controller='fntsmc_rbfnn', n=None, vehicles=None,
     x = np.stack([initial_state_array(scenario.initial_state, v) for v in veh])
     acc = np.zeros((n, ACC_SIZE))
     wall = time.perf_counter()
-    simulate_batch(KIND[controller], x, np.stack([v.as_array() for v in veh]),
+    simulate_batch(KERNEL_KIND[controller], x, np.stack([v.as_array() for v in veh]),
                    np.stack([d.as_array() for d in dist]),
                    np.tile(scenario.noise.as_array(), (n, 1)), np.asarray(seed, dtype=np.int64),
                    np.stack([c.position.params for c in ctrls]),
