@@ -529,7 +529,8 @@ def test_ctrl_c_stops_every_node(ros_env, tmp_path):
     assert 'rmse_position_m' in out  # figures of the part that ran
     for name, pid in children.items():
         assert launcher.process_gone(pid), f'{name} (pid {pid}) still running'
-    assert 'did not stop cleanly' not in run.stderr()
+    err = run.stderr()
+    assert 'did not stop cleanly' not in err, err      # whole, with a stuck node's stacks
 
 
 @needs_nodes
