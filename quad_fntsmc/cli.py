@@ -93,7 +93,8 @@ def _report(args):
     with _executor(args) as ex:
         path = report.generate(args.out, args.runs, args.seed, args.tuned_runs, args.tuned,
                                args.vehicle, args.readme, progress=True,
-                               range_runs=args.range_runs, executor=ex)
+                               range_runs=args.range_runs, executor=ex,
+                               front_seeds=args.front_seeds)
     print(path)
     return 0
 
@@ -183,6 +184,8 @@ def build_parser():
     p.add_argument('--readme', metavar='README.md', help='default: the repository README.md')
     p.add_argument('--range-runs', type=int, default=300,
                    help='vehicles of the vehicle-range Monte Carlo (25 g - 5 kg)')
+    p.add_argument('--front-seeds', type=int, default=5,
+                   help='noise seeds per gain point of the accuracy-chattering front')
     _add_cluster(p)
     p = sub.add_parser('tune', help='search controller gains with the batched simulator')
     p.add_argument('--controller', default='fntsmc_rbfnn')

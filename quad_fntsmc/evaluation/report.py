@@ -4,8 +4,11 @@ Sections: every controller x scenario (nominal runs of the named scenarios), the
 distributions on figure8_wind (all controllers, paired samples), the position network's estimate
 against the true lumped disturbance, the finite-time convergence picture (double integrator,
 FNTSMC against a linear sliding surface with the same reaching law), control signals showing
-chattering, and tuned vs default gains for the 0.5 kg vehicle (when config/tuned_0p5kg.yaml and
-config/vehicle_0p5kg.yaml exist; evaluated on Monte Carlo seeds not used in tuning).
+chattering, the accuracy-chattering front (every controller's robustness gain swept on
+helix_disturbed and helix_noise, chattering compared at equal error; ``evaluation.front``), a
+pointer to the hand-written docs/mixer.md, and tuned vs default gains for the 0.5 kg vehicle
+(when config/tuned_0p5kg.yaml and config/vehicle_0p5kg.yaml exist; evaluated on Monte Carlo
+seeds not used in tuning).
 
 If README.md contains ``<!-- results:begin -->`` and ``<!-- results:end -->`` the text between
 them is replaced by the headline tables (nothing else in the README is touched).
@@ -23,6 +26,7 @@ from quad_fntsmc.core.manifold import (kappa, reaching_time_bound, sliding_time,
                                        theta_prime)
 from quad_fntsmc.core.mathutil import sig
 from quad_fntsmc.core.scenarios import SCENARIO_NAMES, get_scenario
+from quad_fntsmc.evaluation import front as fr
 from quad_fntsmc.evaluation import montecarlo as mc
 from quad_fntsmc.evaluation import tune as tn
 from quad_fntsmc.evaluation import vehicle_range as vr
@@ -34,9 +38,11 @@ MC_SCENARIO = 'figure8_wind'
 MC_SEED = 2024
 TUNED_EVAL_SEED = 777
 """Monte Carlo seed of the tuned-vs-default evaluation (tuning uses seeds 0, 1000, 2000...)."""
-SECTIONS = ('## Controller x scenario', '## Monte Carlo', '## Vehicle range',
-            '## Network estimate', '## Finite-time convergence', '## Chattering',
-            '## Tuned gains')
+SECTIONS = ('## Controller x scenario', '## Monte Carlo', '## Mixer at full throttle',
+            '## Vehicle range', '## Network estimate', '## Finite-time convergence',
+            '## Chattering', '## Accuracy–chattering front', '## Tuned gains')
+MIXER_DOC = 'mixer.md'
+"""The hand-written mixer page next to the results page (docs/mixer.md)."""
 RANGE_SEED = 12
 """Seed of the vehicle-range Monte Carlo (``evaluation.vehicle_range``)."""
 
@@ -303,7 +309,7 @@ def replace_readme(readme, text):
 
 def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
              tuned=None, vehicle=None, readme=None, duration=None, progress=True,
-             finite_dt=1e-4, range_runs=300, executor=None):
+             finite_dt=1e-4, range_runs=300, executor=None, front_seeds=fr.DEFAULT_SEEDS):
     """Write ``<out>.md`` and the PNGs in ``out/``; returns the markdown path.
 
     ``runs``: Monte Carlo runs on figure8_wind per controller; ``tuned_runs``: held-out runs
@@ -313,7 +319,8 @@ def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
     ``duration``: shorten every nominal scenario run (tests); ``range_runs``: samples of the
     vehicle-range Monte Carlo (``evaluation.vehicle_range``), each flown by fntsmc_rbfnn, pid
     and se3; ``executor``: where the Monte Carlo and vehicle-range runs fly (None: in-process;
-    ``evaluation.executor``, e.g. a Dask cluster).
+    ``evaluation.executor``, e.g. a Dask cluster); ``front_seeds``: noise seeds per point of the
+    accuracy-chattering front (``evaluation.front``; its runs also go to ``executor``).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -330,7 +337,9 @@ def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
              'by hand. Every number below comes from the offline simulator (1 kHz RK4 physics, '
              'controllers at the scenario rates, `quad_fntsmc.core.sim`).',
              f'Command: `quad-fntsmc report --out {out} --runs {runs} --seed {seed} '
-             f'--tuned-runs {tuned_runs} --range-runs {range_runs}`.', '']
+             f'--tuned-runs {tuned_runs} --range-runs {range_runs}'
+             + (f' --front-seeds {front_seeds}' if front_seeds != fr.DEFAULT_SEEDS else '')
+             + '`.', '']
 
     note('controller x scenario')
     matrix = scenario_matrix(duration)
@@ -367,6 +376,11 @@ def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
               f'Integration wall time {wall:.1f} s for {steps:.3g} vehicle-steps '
               f'({steps / max(wall, 1e-9):.3g} vehicle-steps/s over all controllers; 2-core '
               f'machine shared with other jobs, so pessimistic).', '']
+
+    parts += ['## Mixer at full throttle', '',
+              'The mixer\'s yaw margin and thrust floor at the top of the rotor range (issue 10, '
+              'item 7: climb-and-yaw figures and the figure8_wind Monte Carlo per variant) are '
+              f'on a hand-written page, [{MIXER_DOC}]({MIXER_DOC}).', '']
 
     note(f'vehicle range x {range_runs}')
     range_rows = vr.fly(vr.sample_range(range_runs, RANGE_SEED), executor=executor)
@@ -424,6 +438,15 @@ def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
                         [[c, f'{a:.2f}', f'{b:.3f}'] for c, (a, b) in tv.items()]), '',
               f'![control signals]({rel}/{ch_png.name})', '']
 
+    note(f'accuracy-chattering front x {front_seeds} seeds')
+    curves, front_wall = fr.sweep(seeds=front_seeds, duration=duration, executor=executor)
+    eq = fr.equal_error(curves)
+    front_png = out / 'front.png'
+    fr.plot(curves, eq, front_png)
+    fr.write_csv(curves, out / 'front.csv')
+    parts += fr.section(curves, eq, front_wall, front_png, 'front.csv')
+    front_text, _ = fr.statement(curves, eq)
+
     tuned = Path(tuned) if tuned else REPO / 'config' / 'tuned_0p5kg.yaml'
     vehicle = Path(vehicle) if vehicle else REPO / 'config' / 'vehicle_0p5kg.yaml'
     tc = None
@@ -454,7 +477,9 @@ def generate(out='docs/results', runs=1000, seed=MC_SEED, tuned_runs=100,
             'docs/results.md):', '', t_rmse, '',
             f'Monte Carlo, {MC_SCENARIO}, {runs} paired runs per controller:', '', mc_table,
             '', f'Vehicle range, {range_runs} vehicles of 25 g to 5 kg (docs/results.md, '
-            '"Vehicle range"; default gains, scheduled):', '', range_table]
+            '"Vehicle range"; default gains, scheduled):', '', range_table, '',
+            'Accuracy–chattering front (docs/results.md, "Accuracy–chattering front"; '
+            'chattering at equal error): ' + front_text.split('\n\n')[-1]]
     replace_readme(readme, '\n'.join(head))
     note(f'wrote {md_path}')
     return md_path

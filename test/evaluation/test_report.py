@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from quad_fntsmc.core.config import find_config_file
+from quad_fntsmc.evaluation import front as fr
 from quad_fntsmc.evaluation import report
 from quad_fntsmc.evaluation import tune as tn
 
@@ -32,19 +33,28 @@ def test_report_writes_sections_figures_and_readme(tmp_path):
     out = tmp_path / 'docs' / 'results'
     md = report.generate(out, runs=3, seed=1, tuned_runs=2, tuned=tuned, vehicle=veh,
                          readme=readme, duration=4.0, progress=False, finite_dt=1e-3,
-                         range_runs=4)
+                         range_runs=4, front_seeds=2)
     assert md == tmp_path / 'docs' / 'results.md'
     text = md.read_text()
     for section in report.SECTIONS:
         assert section in text, section
     for png in ('mc_figure8_wind.png', 'vehicle_range.png', 'network_estimate.png',
-                'finite_time.png', 'chattering.png', 'tuned_vs_default.png'):
+                'finite_time.png', 'chattering.png', 'front.png', 'tuned_vs_default.png'):
         assert (out / png).stat().st_size > 10000, png
         assert f'(results/{png})' in text
     for c in ('fntsmc_rbfnn', 'fntsmc', 'pid', 'se3'):
         assert f'| {c} |' in text
+        for s in ('helix_disturbed', 'helix_noise'):
+            assert f'| {s} | {c} |' in text, (s, c)
+    assert '--range-runs 4 --front-seeds 2`' in text
+    assert 'Runs per point: helix_disturbed 1, helix_noise 2' in text
+    assert (out / 'front.csv').read_text().count('\nhelix_noise,pid,') == len(
+        fr.knob_grid('pid'))
+    assert '[mixer.md](mixer.md)' in text and 'Issue 10, item 7. Where' not in text
+    assert (report.REPO / 'docs' / report.MIXER_DOC).is_file()
     new = readme.read_text()
     assert new.startswith('intro\n<!-- results:begin -->\n') and new.endswith(
         '<!-- results:end -->\noutro\n')
     assert 'old' not in new and 'Monte Carlo' in new and 'Vehicle range' in new
+    assert 'Accuracy–chattering front' in new and "seed's claim" in new
     assert '| all | fntsmc_rbfnn | 4 | 0 |' in text      # 4 vehicles, none diverged
