@@ -199,36 +199,54 @@ W_ASP = W_AMEAS + L.MEAS_SIZE
 W_AOUT = W_ASP + L.ATTSP_SIZE
 W_SP = W_AOUT + L.OUT_SIZE
 W_INFO = W_SP + L.ATTSP_SIZE
-W_SIZE = W_INFO + L.PINFO_SIZE
+W_CLOCK_P = W_INFO + L.PINFO_SIZE
+W_CLOCK_A = W_CLOCK_P + 2
+W_CTL = W_CLOCK_A + 2
+W_SIZE = W_CTL + 3
+"""After the buffers: each half's clock (``_Half._clock``: last finite t [s], NaN before the
+first; nominal dt [s]), then the three offsets into the cascade's ``ctl`` array (position params,
+position memory, attitude params, attitude memory, back to back) where the position memory,
+the attitude params and the attitude memory begin."""
 
 
 @numba.njit(**JIT)
-def _fill_meas(meas, p, v, q, w, adapt):
-    """meas[P, V, Q, W] = p [m], v [m/s], q (x, y, z, w), w [rad/s]; meas[ADAPT] = adapt."""
-    for k in range(3):
-        meas[k] = p[k]
-        meas[3 + k] = v[k]
-        meas[10 + k] = w[k]
-    for k in range(4):
-        meas[6 + k] = q[k]
+def _fill_meas(meas, sv, adapt):
+    """meas[P, V, Q, W] = sv (a State's 13 values); meas[ADAPT] = adapt."""
+    for k in range(13):
+        meas[k] = sv[k]
     meas[L.ADAPT] = adapt
 
 
 @numba.njit(**JIT)
-def cascade_step(kind, run_position, dt_p, dt_a, adapt, p, v, q, w, rp, rv, ra, rj, rs, yaw,
-                 yaw_rate, yaw_acc, work, pparams, pmem, aparams, amem):
-    """One step of a cascade of controller ``kind`` on the work array (``W_*`` offsets), as the
-    halves' own ``update`` calls would run it, in one call.
+def _clock_dt(work, i, t):
+    """dt [s] of a half at ``t`` [s], as :meth:`_Half._dt`, from its clock ``work[i:i + 2]``
+    (last finite t, NaN before the first; nominal dt); the clock keeps ``t`` when finite."""
+    t_prev = work[i]
+    if np.isnan(t_prev) or not np.isfinite(t):
+        dt = work[i + 1]
+    else:
+        dt = min(max(t - t_prev, DT_MIN), DT_MAX)
+    if np.isfinite(t):
+        work[i] = t
+    return dt
 
-    The state (p [m], v [m/s], q (x, y, z, w), w [rad/s]) and ``adapt`` (1.0 / 0.0) are packed
-    into each half's measurement. When ``run_position``, the reference (rp [m], rv [m/s],
-    ra [m/s^2], rj [m/s^3], rs [m/s^4], yaw [rad], yaw_rate [rad/s], yaw_acc [rad/s^2]) is packed
-    and the position half steps with ``dt_p`` [s]; its setpoint and info are copied to the
-    cascade's (W_SP, W_INFO). The attitude half then steps with ``dt_a`` [s] on the cascade's
-    setpoint (valid flag as 1.0 / 0.0, as AttitudeSetpoint carries it) into W_AOUT.
+
+@numba.njit(**JIT)
+def cascade_step(kind, run_position, t, adapt, sv, rv, work, ctl):
+    """One step at ``t`` [s] of a cascade of controller ``kind`` on the work array (``W_*``
+    offsets), as the halves' own ``update`` calls would run it, in one call.
+
+    ``sv``: the state's 13 values (layout P, V, Q, W: a State's private array), ``rv``: the
+    reference (layout.REF_SIZE: a Reference's), ``adapt``: 1.0 / 0.0; ``ctl``: the halves'
+    params and memory back to back (offsets at ``W_CTL``). When ``run_position``, the position
+    half steps on its own clock (``W_CLOCK_P``) and its setpoint and info are copied to the
+    cascade's (W_SP, W_INFO). The attitude half then steps on its clock (``W_CLOCK_A``) on the
+    cascade's setpoint (valid flag as 1.0 / 0.0, as AttitudeSetpoint carries it) into W_AOUT.
     """
+    o1 = int(work[W_CTL])
+    o2 = int(work[W_CTL + 1])
+    o3 = int(work[W_CTL + 2])
     pmeas = work[W_PMEAS:W_PMEAS + L.MEAS_SIZE]
-    ref = work[W_REF:W_REF + L.REF_SIZE]
     psp = work[W_PSP:W_PSP + L.ATTSP_SIZE]
     pinfo = work[W_PINFO:W_PINFO + L.PINFO_SIZE]
     ameas = work[W_AMEAS:W_AMEAS + L.MEAS_SIZE]
@@ -237,26 +255,19 @@ def cascade_step(kind, run_position, dt_p, dt_a, adapt, p, v, q, w, rp, rv, ra, 
     sp = work[W_SP:W_SP + L.ATTSP_SIZE]
     info = work[W_INFO:W_INFO + L.PINFO_SIZE]
     if run_position:
-        _fill_meas(pmeas, p, v, q, w, adapt)
-        for k in range(3):
-            ref[k] = rp[k]
-            ref[3 + k] = rv[k]
-            ref[6 + k] = ra[k]
-            ref[9 + k] = rj[k]
-            ref[12 + k] = rs[k]
-        ref[L.RYAW] = yaw
-        ref[L.RYAW_RATE] = yaw_rate
-        ref[L.RYAW_ACC] = yaw_acc
-        position_step_of(kind, dt_p, pmeas, ref, pparams, pmem, psp, pinfo)
+        _fill_meas(pmeas, sv, adapt)
+        dt_p = _clock_dt(work, W_CLOCK_P, t)
+        position_step_of(kind, dt_p, pmeas, rv, ctl[:o1], ctl[o1:o2], psp, pinfo)
         for k in range(L.ATTSP_SIZE):
             sp[k] = psp[k]
         for k in range(L.PINFO_SIZE):
             info[k] = pinfo[k]
-    _fill_meas(ameas, p, v, q, w, adapt)
+    _fill_meas(ameas, sv, adapt)
     for k in range(L.ATTSP_SIZE):
         asp[k] = sp[k]
     asp[L.SP_VALID] = 1.0 if sp[L.SP_VALID] > 0.5 else 0.0
-    attitude_step_of(kind, dt_a, ameas, asp, aparams, amem, aout)
+    dt_a = _clock_dt(work, W_CLOCK_A, t)
+    attitude_step_of(kind, dt_a, ameas, asp, ctl[o2:o3], ctl[o3:], aout)
 
 
 RATE_OUTPUT_NAMES = ('fntsmc_rbfnn', 'fntsmc', 'pid')
@@ -333,6 +344,9 @@ class _Half:
             msg = f'rate_hz: {rate_hz!r} must be a positive number [Hz]'
             raise ConfigError(msg)
         self.dt_nominal = 1.0 / rate_hz
+        self._clock = np.array([np.nan, self.dt_nominal])
+        """Time base: the last finite t [s] of an update (NaN before the first) and the nominal
+        dt [s] (a cascade's work array holds it, see ``W_CLOCK_P``)."""
         self._module = _MODULES[name]
         self.groups = groups(name, self.half)
         self._defaults = load_default_gains(name)[self.half]
@@ -340,7 +354,6 @@ class _Half:
         self.params = None
         self.mem = None
         self.set_gains(gains or {})
-        self._t_prev = None
 
     # gains ------------------------------------------------------------------------------------
     def validate(self, gains):
@@ -365,6 +378,9 @@ class _Half:
                                          1.0 / self.dt_nominal)
         params = self._pack(effective)
         mem_size = self._mem_size()
+        if self.params is not None and self.params.shape == params.shape:
+            self.params[:] = params     # in place: a cascade's kernel reads a view of it
+            params = self.params
         self.gains, self.effective_gains, self.schedule, self.params = valid, effective, info, \
             params
         if self.mem is None:
@@ -375,14 +391,25 @@ class _Half:
         self.mem[:] = 0.0
         self._t_prev = None
 
+    @property
+    def _t_prev(self):
+        """The last finite t [s] of an update, None before the first."""
+        t = self._clock.item(0)
+        return None if math.isnan(t) else t
+
+    @_t_prev.setter
+    def _t_prev(self, t):
+        self._clock[0] = np.nan if t is None else t
+
     def _dt(self, t):
         t = float(t)
-        if self._t_prev is None or not math.isfinite(t):
+        t_prev = self._clock.item(0)
+        if math.isnan(t_prev) or not math.isfinite(t):
             dt = self.dt_nominal
         else:
-            dt = min(max(t - self._t_prev, DT_MIN), DT_MAX)
+            dt = min(max(t - t_prev, DT_MIN), DT_MAX)
         if math.isfinite(t):
-            self._t_prev = t
+            self._clock[0] = t
         return dt
 
 
@@ -485,6 +512,18 @@ class CascadeController:
         pos._meas, pos._ref = w[W_PMEAS:W_REF], w[W_REF:W_PSP]
         pos._attsp, pos._pinfo = w[W_PSP:W_PINFO], w[W_PINFO:W_AMEAS]
         att._meas, att._attsp, att._out = w[W_AMEAS:W_ASP], w[W_ASP:W_AOUT], w[W_AOUT:W_SP]
+        for half, at in ((pos, W_CLOCK_P), (att, W_CLOCK_A)):
+            w[at:at + 2] = half._clock
+            half._clock = w[at:at + 2]
+        # the halves' params and memory become views of one array (set_gains and reset write
+        # them in place)
+        parts = (pos.params, pos.mem, att.params, att.mem)
+        self._ctl = ctl = np.concatenate(parts)
+        ends = np.cumsum([p.size for p in parts])
+        w[W_CTL:W_CTL + 3] = ends[:3]
+        pos.params, pos.mem = ctl[:ends[0]], ctl[ends[0]:ends[1]]
+        att.params, att.mem = ctl[ends[1]:ends[2]], ctl[ends[2]:]
+        self._kind = KERNEL_KIND[name]
         # setpoint / info: an object (set by assignment or the general path) or the work array
         # (W_SP / W_INFO, written by cascade_step; the object is built on first access); the
         # cascade reads its outputs by slicing self._work, never through views kept aside
@@ -512,7 +551,7 @@ class CascadeController:
     def info(self):
         """The position half's latest PositionInfo (None before the first update)."""
         if self._info_obj is None and self._info_in_work:
-            self._info_obj = PositionInfo.from_array(self._work[W_INFO:W_SIZE])
+            self._info_obj = PositionInfo.from_array(self._work[W_INFO:W_CLOCK_P])
         return self._info_obj
 
     @info.setter
@@ -538,14 +577,8 @@ class CascadeController:
         if type(state) is not State or type(ref) is not Reference or \
                 not (due or self._sp_in_work):
             return self._update_halves(t, state, ref, adapt, due)
-        pos, att = self.position, self.attitude
-        a = 1.0 if adapt else 0.0
-        dt_p = pos._dt(t) if due else 0.0      # the position half's clock only when it runs
-        dt_a = att._dt(t)
-        cascade_step(pos.kind, due, dt_p, dt_a, a, state.position, state.velocity,
-                     state.quaternion, state.angular_velocity, ref.position, ref.velocity,
-                     ref.acceleration, ref.jerk, ref.snap, ref.yaw, ref.yaw_rate, ref.yaw_acc,
-                     self._work, pos.params, pos.mem, att.params, att.mem)
+        cascade_step(self._kind, due, float(t), 1.0 if adapt else 0.0, state._c, ref._c,
+                     self._work, self._ctl)
         if due:
             self._sp_obj = self._info_obj = None
             self._sp_in_work = self._info_in_work = True

@@ -14,6 +14,7 @@ _ZERO3 = (0.0, 0.0, 0.0)
 _F64 = np.dtype(np.float64)
 _ND = np.ndarray
 _new = object.__new__
+_IDENTITY_Q = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def _vec(value, n):
@@ -35,8 +36,60 @@ def _vec(value, n):
     return arr
 
 
-@dataclass(frozen=True)
-class State:
+def _put(c, a, n, value):
+    """``c[a:a + n] = value`` as ``_vec(value, n)`` would convert it (same values, same errors),
+    without a temporary for the common case, a float64 array of shape ``(n,)``."""
+    if type(value) is _ND and value.dtype is _F64 and value.shape == (n,):
+        c[a:a + n] = value
+    else:
+        c[a:a + n] = _vec(value, n)
+
+
+class _Default:
+    """The default of a vector field of :class:`State` / :class:`Reference` (None is refused,
+    as any value that is not three or four numbers)."""
+
+    __slots__ = ()
+
+    def __repr__(self):
+        return 'default'
+
+
+_DEFAULT = _Default()
+
+
+class _Packed:
+    """Vector fields kept as views of one private float64 array ``_c`` (the kernels' layout), made
+    on first access: an object built per control step costs one array and the field copies into
+    it, and the kernels take ``_c`` as it is. Subclasses name their views in ``_VIEWS``."""
+
+    __slots__ = ()
+    _VIEWS = {}
+
+    def __getattr__(self, name):
+        """A vector field, first read: its view of ``_c`` (kept)."""
+        sl = self._VIEWS.get(name)
+        d = self.__dict__
+        if sl is None or '_c' not in d:
+            raise AttributeError(f'{type(self).__name__!r} object has no attribute {name!r}')
+        v = d[name] = d['_c'][sl]
+        return v
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+
+    def __getstate__(self):
+        return {'_c': self.__dict__['_c'], **{k: v for k, v in self.__dict__.items()
+                                                if k not in self._VIEWS}}
+
+    def __copy__(self):
+        obj = _new(type(self))
+        obj.__dict__.update(self.__getstate__())
+        return obj
+
+
+@dataclass(frozen=True, init=False)
+class State(_Packed):
     """Rigid-body state of the vehicle.
 
     Attributes:
@@ -44,6 +97,9 @@ class State:
         velocity: [m/s] world ENU.
         quaternion: (x, y, z, w), body FLU -> world ENU.
         angular_velocity: [rad/s] body FLU.
+
+    Each field is a float64 array of its length, a view of one private array of the first 13
+    entries of the kernels' measurement layout (``layout.P``, ``V``, ``Q``, ``W``).
     """
 
     position: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -51,25 +107,41 @@ class State:
     quaternion: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0, 1.0]))
     angular_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
-    def __post_init__(self):
-        """Store every field as a float64 array of the right length."""
-        d = self.__dict__       # frozen: write the instance dict, as object.__setattr__ does
-        d['position'] = _vec(d['position'], 3)
-        d['velocity'] = _vec(d['velocity'], 3)
-        d['quaternion'] = _vec(d['quaternion'], 4)
-        d['angular_velocity'] = _vec(d['angular_velocity'], 3)
+    _VIEWS = {'position': L.P, 'velocity': L.V, 'quaternion': L.Q, 'angular_velocity': L.W}
+
+    def __init__(self, position=_DEFAULT, velocity=_DEFAULT, quaternion=_DEFAULT,
+                 angular_velocity=_DEFAULT):
+        """Copy every field into the private array (anything ``np.array`` takes that holds the
+        field's count of values once flattened; ConfigError otherwise). Left out: zeros, the
+        identity quaternion."""
+        c = np.empty(13)
+        if position is _DEFAULT:
+            c[0:3] = 0.0
+        else:
+            _put(c, 0, 3, position)
+        if velocity is _DEFAULT:
+            c[3:6] = 0.0
+        else:
+            _put(c, 3, 3, velocity)
+        if quaternion is _DEFAULT:
+            c[6:10] = _IDENTITY_Q
+        else:
+            _put(c, 6, 4, quaternion)
+        if angular_velocity is _DEFAULT:
+            c[10:13] = 0.0
+        else:
+            _put(c, 10, 3, angular_velocity)
+        self.__dict__['_c'] = c     # frozen: write the instance dict, as object.__setattr__ does
 
     def is_finite(self):
         """True when every field is finite and the quaternion is not zero."""
-        return bool(np.all(np.isfinite(self.to_meas(True))) and np.any(self.quaternion != 0.0))
+        c = self._c
+        return bool(np.isfinite(c).all() and c[6:10].any())
 
     def to_meas(self, adapt=True, out=None):
         """The kernel measurement array (layout.MEAS_SIZE); ``adapt`` enables online estimation."""
         m = np.empty(L.MEAS_SIZE) if out is None else out
-        m[L.P] = self.position
-        m[L.V] = self.velocity
-        m[L.Q] = self.quaternion
-        m[L.W] = self.angular_velocity
+        m[0:13] = self._c
         m[L.ADAPT] = 1.0 if adapt else 0.0
         return m
 
@@ -78,23 +150,25 @@ class State:
         """From a plant state or measurement array (first 13 entries)."""
         x = np.asarray(x, dtype=np.float64)
         if cls is State and x.ndim == 1 and x.shape[0] >= 13:
-            # one private copy of the 13 entries, the fields are views of it (the values
-            # the constructor would store, without its per-field conversion)
-            c = x[:13].copy()
+            # one private copy of the 13 entries (the values the constructor would store,
+            # without its per-field conversion)
             s = _new(cls)
-            s.__dict__.update(position=c[L.P], velocity=c[L.V], quaternion=c[L.Q],
-                              angular_velocity=c[L.W])
+            s.__dict__['_c'] = x[:13].copy()
             return s
         return cls(x[L.P], x[L.V], x[L.Q], x[L.W])     # the constructor copies
 
 
-@dataclass(frozen=True)
-class Reference:
+@dataclass(frozen=True, init=False)
+class Reference(_Packed):
     """A trajectory sample (flat outputs and their derivatives).
 
     Attributes:
         position [m], velocity [m/s], acceleration [m/s^2], jerk [m/s^3], snap [m/s^4]: world ENU.
         yaw [rad] (ENU, from +x towards +y), yaw_rate [rad/s], yaw_acc [rad/s^2].
+
+    The vectors are float64 arrays, views of one private array in the kernels' reference layout
+    (``layout.REF_SIZE``, the scalars at ``RYAW``, ``RYAW_RATE``, ``RYAW_ACC`` too); the scalars
+    are floats.
     """
 
     position: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -106,27 +180,32 @@ class Reference:
     yaw_rate: float = 0.0
     yaw_acc: float = 0.0
 
-    def __post_init__(self):
-        """Store vectors as float64 arrays and scalars as floats."""
+    _VIEWS = {'position': L.RP, 'velocity': L.RV, 'acceleration': L.RA, 'jerk': L.RJ,
+              'snap': L.RS}
+
+    def __init__(self, position=_DEFAULT, velocity=_DEFAULT, acceleration=_DEFAULT,
+                 jerk=_DEFAULT, snap=_DEFAULT, yaw=0.0, yaw_rate=0.0, yaw_acc=0.0):
+        """Copy the vectors into the private array (as :class:`State`; left out: zeros) and
+        store the scalars as floats."""
+        c = np.empty(L.REF_SIZE)
+        for a, value in ((0, position), (3, velocity), (6, acceleration), (9, jerk),
+                         (12, snap)):
+            if value is _DEFAULT:
+                c[a:a + 3] = 0.0
+            else:
+                _put(c, a, 3, value)
         d = self.__dict__       # frozen: write the instance dict, as object.__setattr__ does
-        for name in ('position', 'velocity', 'acceleration', 'jerk', 'snap'):
-            d[name] = _vec(d[name], 3)
-        d['yaw'] = float(d['yaw'])
-        d['yaw_rate'] = float(d['yaw_rate'])
-        d['yaw_acc'] = float(d['yaw_acc'])
+        d['yaw'] = c[L.RYAW] = float(yaw)
+        d['yaw_rate'] = c[L.RYAW_RATE] = float(yaw_rate)
+        d['yaw_acc'] = c[L.RYAW_ACC] = float(yaw_acc)
+        d['_c'] = c
 
     def to_array(self, out=None):
         """The kernel reference array (layout.REF_SIZE)."""
-        r = np.empty(L.REF_SIZE) if out is None else out
-        r[L.RP] = self.position
-        r[L.RV] = self.velocity
-        r[L.RA] = self.acceleration
-        r[L.RJ] = self.jerk
-        r[L.RS] = self.snap
-        r[L.RYAW] = self.yaw
-        r[L.RYAW_RATE] = self.yaw_rate
-        r[L.RYAW_ACC] = self.yaw_acc
-        return r
+        if out is None:
+            return self._c.copy()
+        out[:L.REF_SIZE] = self._c
+        return out
 
     def advanced(self, dt):
         """The sample carried ``dt`` [s] forward (or back) along its own derivatives (Taylor to
@@ -145,13 +224,12 @@ class Reference:
         """From a kernel reference array (e.g. ``trajectory.sample(t)``)."""
         r = np.asarray(r, dtype=np.float64)
         if cls is Reference and r.ndim == 1 and r.shape[0] >= L.REF_SIZE:
-            # one private copy of the sample, the vectors are views of it (the values the
-            # constructor would store, without its per-field conversion)
+            # one private copy of the sample (the values the constructor would store, without
+            # its per-field conversion)
             c = r[:L.REF_SIZE].copy()
             s = _new(cls)
-            s.__dict__.update(position=c[L.RP], velocity=c[L.RV], acceleration=c[L.RA],
-                              jerk=c[L.RJ], snap=c[L.RS], yaw=c.item(L.RYAW),
-                              yaw_rate=c.item(L.RYAW_RATE), yaw_acc=c.item(L.RYAW_ACC))
+            s.__dict__.update(_c=c, yaw=c.item(L.RYAW), yaw_rate=c.item(L.RYAW_RATE),
+                              yaw_acc=c.item(L.RYAW_ACC))
             return s
         return cls(r[L.RP], r[L.RV], r[L.RA], r[L.RJ], r[L.RS],     # the constructor copies
                    r[L.RYAW], r[L.RYAW_RATE], r[L.RYAW_ACC])

@@ -223,6 +223,63 @@ def test_cascade_update_equals_the_halves_path(controller, position_rate_hz):
     assert np.array_equal(fast.attitude.mem, ref_ctrl.attitude.mem)
 
 
+@pytest.mark.parametrize('controller', CONTROLLER_NAMES)
+def test_cascade_follows_gain_changes_of_its_halves(controller):
+    """The cascade's compiled call reads its halves' params and clocks where set_gains and
+    reset write them: after new gains on the position half (or a reset of the attitude half)
+    the cascade path gives, bit for bit, what the halves' path gives, and differs from a
+    cascade that kept the old gains."""
+    new = ({'fntsmc': {'k2': [2.0, 2.0, 2.0]}} if controller.startswith('fntsmc') else
+           {'velocity': {'kp_xy': 6.0}} if controller == 'pid' else
+           {'position': {'kx': 20.0}})
+    fast, slow, old = (make_controller(controller) for _ in range(3))
+    rng = np.random.default_rng(7)
+    as_old = []
+    for k in range(60):
+        x = rng.normal(0.0, 0.3, 13)
+        x[6:10] /= np.linalg.norm(x[6:10])
+        r = rng.normal(0.0, 0.5, 18)
+        if k == 20:
+            for c in (fast, slow):
+                c.position.set_gains(new)
+        if k == 40:
+            for c in (fast, slow, old):
+                c.attitude.reset()
+        a = fast.update(0.002 * k, State.from_array(x), Reference.from_array(r))
+        b = slow.update(0.002 * k, _StateLike(x[0:3], x[3:6], x[6:10], x[10:13]),
+                        Reference.from_array(r))
+        c = old.update(0.002 * k, State.from_array(x), Reference.from_array(r))
+        assert _bits(a) == _bits(b), k
+        as_old.append(_bits(a) == _bits(c))
+    assert all(as_old[:20]) and sum(as_old[20:]) <= 20, as_old   # saturated steps may agree
+    assert fast.attitude._t_prev == slow.attitude._t_prev == 0.002 * 59
+
+
+def test_api_values_survive_pickle_copy_and_replace():
+    """State and Reference keep their values, types and independence through pickle, copy,
+    deepcopy and dataclasses.replace."""
+    import copy
+    import pickle
+    s = State((1.0, 2.0, 3.0), (4.0, 5.0, 6.0), (0.0, 0.0, 0.6, 0.8), (7.0, 8.0, 9.0))
+    r = Reference.from_array(np.arange(18.0))
+    _ = s.position, r.velocity                     # fields already read, and not yet
+    for value in (s, r):
+        for twin in (pickle.loads(pickle.dumps(value)), copy.copy(value), copy.deepcopy(value),
+                     dataclasses.replace(value)):
+            assert type(twin) is type(value) and _bits(twin) == _bits(value)
+    moved = dataclasses.replace(s, velocity=[0.0, 0.0, -1.0])
+    assert moved.velocity.tolist() == [0.0, 0.0, -1.0] and moved.position.tolist() == [1, 2, 3]
+    assert s.velocity.tolist() == [4.0, 5.0, 6.0]
+    deep = copy.deepcopy(r)
+    deep.position[0] = 99.0
+    assert r.position[0] == 0.0
+    assert r.advanced(0.0).to_array()[:15].tolist() == list(np.arange(15.0))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.position = np.zeros(3)
+    with pytest.raises(AttributeError):
+        s.acceleration
+
+
 @pytest.mark.parametrize('make, error', [
     (lambda: State(position=(1.0, 2.0)), ConfigError),
     (lambda: State(quaternion=np.zeros(3)), ConfigError),
