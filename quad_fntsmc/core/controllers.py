@@ -523,7 +523,9 @@ class CascadeController:
         w[W_CTL:W_CTL + 3] = ends[:3]
         pos.params, pos.mem = ctl[:ends[0]], ctl[ends[0]:ends[1]]
         att.params, att.mem = ctl[ends[1]:ends[2]], ctl[ends[2]:]
-        self._kind = KERNEL_KIND[name]
+        # a plain int: numba's dispatch types it in C, a Kind literal costs 4 us more per call
+        # (the first update then compiles every controller's branch, once, into the cache)
+        self._kind = KIND[name]
         # setpoint / info: an object (set by assignment or the general path) or the work array
         # (W_SP / W_INFO, written by cascade_step; the object is built on first access); the
         # cascade reads its outputs by slicing self._work, never through views kept aside

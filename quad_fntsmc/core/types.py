@@ -15,6 +15,8 @@ _F64 = np.dtype(np.float64)
 _ND = np.ndarray
 _new = object.__new__
 _IDENTITY_Q = np.array([0.0, 0.0, 0.0, 1.0])
+_ZEROS3 = np.zeros(3)
+_S3, _S4 = (3,), (4,)
 
 
 def _vec(value, n):
@@ -61,7 +63,8 @@ _DEFAULT = _Default()
 class _Packed:
     """Vector fields kept as views of one private float64 array ``_c`` (the kernels' layout), made
     on first access: an object built per control step costs one array and the field copies into
-    it, and the kernels take ``_c`` as it is. Subclasses name their views in ``_VIEWS``."""
+    it, and the kernels take ``_c`` as it is. Subclasses name their views in ``_VIEWS`` (fields
+    without a class-level default; an instance built without ``_c`` holds its fields itself)."""
 
     __slots__ = ()
     _VIEWS = {}
@@ -79,8 +82,10 @@ class _Packed:
         self.__dict__.update(state)
 
     def __getstate__(self):
-        return {'_c': self.__dict__['_c'], **{k: v for k, v in self.__dict__.items()
-                                                if k not in self._VIEWS}}
+        d = self.__dict__
+        if '_c' not in d:           # built with its fields (Command's own __init__)
+            return dict(d)
+        return {k: v for k, v in d.items() if k not in self._VIEWS}
 
     def __copy__(self):
         obj = _new(type(self))
@@ -114,23 +119,16 @@ class State(_Packed):
         """Copy every field into the private array (anything ``np.array`` takes that holds the
         field's count of values once flattened; ConfigError otherwise). Left out: zeros, the
         identity quaternion."""
-        c = np.empty(13)
-        if position is _DEFAULT:
-            c[0:3] = 0.0
-        else:
-            _put(c, 0, 3, position)
-        if velocity is _DEFAULT:
-            c[3:6] = 0.0
-        else:
-            _put(c, 3, 3, velocity)
-        if quaternion is _DEFAULT:
-            c[6:10] = _IDENTITY_Q
-        else:
-            _put(c, 6, 4, quaternion)
-        if angular_velocity is _DEFAULT:
-            c[10:13] = 0.0
-        else:
-            _put(c, 10, 3, angular_velocity)
+        p = _ZEROS3 if position is _DEFAULT else position
+        v = _ZEROS3 if velocity is _DEFAULT else velocity
+        q = _IDENTITY_Q if quaternion is _DEFAULT else quaternion
+        w = _ZEROS3 if angular_velocity is _DEFAULT else angular_velocity
+        if not (type(p) is _ND and type(v) is _ND and type(q) is _ND and type(w) is _ND
+                and p.shape == _S3 and v.shape == _S3 and q.shape == _S4 and w.shape == _S3
+                and p.dtype is _F64 and v.dtype is _F64 and q.dtype is _F64
+                and w.dtype is _F64):
+            p, v, q, w = _vec(p, 3), _vec(v, 3), _vec(q, 4), _vec(w, 3)
+        c = np.concatenate((p, v, q, w))        # one copy of them all
         self.__dict__['_c'] = c     # frozen: write the instance dict, as object.__setattr__ does
 
     def is_finite(self):
@@ -307,7 +305,7 @@ class PositionInfo:
 
 
 @dataclass(frozen=True)
-class Command:
+class Command(_Packed):
     """Controller output: what the mixer or the autopilot receives.
 
     Attributes:
@@ -331,6 +329,8 @@ class Command:
     s: np.ndarray = field(default_factory=lambda: np.zeros(3))
     weight_norm: float = 0.0
 
+    _VIEWS = {'torque': L.O_TORQUE, 'attitude_d': L.O_ATT_D, 'fhat': L.O_FHAT, 's': L.O_S}
+
     @classmethod
     def from_array(cls, o):
         """From a kernel output array."""
@@ -342,13 +342,12 @@ class Command:
 
 def command_from_out(o):
     """``Command.from_array(o)`` for a new float64 kernel output array ``o`` (layout.OUT_SIZE,
-    1-D) that the Command may keep: its vectors are views of ``o``, no copy. Same fields and
-    values; built without the dataclass ``__init__`` (Command has no ``__post_init__``)."""
+    1-D) that the Command may keep: its vectors are views of ``o`` (made on first read), no
+    copy. Same fields and values; built without the dataclass ``__init__`` (Command has no
+    ``__post_init__``)."""
     c = _new(Command)
-    c.__dict__.update(thrust=o.item(L.O_THRUST), torque=o[L.O_TORQUE],
-                      valid=o.item(L.O_VALID) > 0.5, saturated=o.item(L.O_SAT) > 0.5,
-                      attitude_d=o[L.O_ATT_D], fhat=o[L.O_FHAT], s=o[L.O_S],
-                      weight_norm=o.item(L.O_WNORM))
+    c.__dict__.update(_c=o, thrust=o.item(L.O_THRUST), valid=o.item(L.O_VALID) > 0.5,
+                      saturated=o.item(L.O_SAT) > 0.5, weight_norm=o.item(L.O_WNORM))
     return c
 
 
