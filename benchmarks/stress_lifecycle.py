@@ -17,10 +17,13 @@ way, the modes taking turns:
 Prints one line per run (an unclean one with the reason) and a row per mode (runs, clean,
 slowest stop [s]); exits 1 if any run was unclean.
 
-Measured on the 2-core machine, ``--runs 200 --dump`` stopped after 152 runs (38 of each
-mode, 38 min): sigterm, peer and launcher 38 of 38 clean, sigint 37 of 38; the slowest clean stop 0.32 s. The unclean
-one: the plant stuck in ``rcl_node_fini`` (rclpy ``Node.destroy_node``), ended by its shutdown
-watchdog at 3 s with exit 1. Before the fixes of ``nodes/common.run`` and the UDP profile
+Measured on the 2-core machine: ``--modes sigint --runs 80 --dump`` 80 of 80 clean (slowest
+stop 0.27 s, load 4-8); ``--modes sigterm,peer,launcher --runs 150 --dump``: peer and launcher
+50 of 50 (0.24 s, 0.16 s), sigterm 49 of 50. The unclean one followed an edit of the core (a new
+kernel cache): the plant was compiling its mixer at the SIGTERM, and its watchdog ended it. An
+earlier ``--runs 200 --dump``, stopped after 152 runs: 38 of 38 for sigterm, peer and launcher,
+sigint 37 of 38, the plant once stuck in ``rcl_node_fini`` (rclpy ``Node.destroy_node``), ended
+by its shutdown watchdog at 3 s with exit 1. Before the fixes of ``nodes/common.run`` and the UDP profile
 (``quad_fntsmc.domain.dds_env``), clean stops took 1.1-1.9 s and a killed peer up to 5 s.
 """
 
@@ -39,6 +42,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from quad_fntsmc import launcher  # noqa: E402
+from quad_fntsmc.domain import lock_domain_id  # noqa: E402
 
 STOP_S = 2.0
 """Every node must be gone this long after the stop [s]."""
@@ -155,12 +159,17 @@ def main(argv=None):
 
 def _runs(a):
     modes = a.modes.split(',')
-    base = 100 + os.getpid() % 60
     stats = {m: [0, 0, 0.0] for m in modes}
     bad = []
     for i in range(a.runs):
         mode = modes[i % len(modes)]
-        clean, stop_s, why = one_run(mode, base + i % 60, dump=a.dump)
+        # a domain id of its own, locked as the tests lock theirs (quad_fntsmc.domain), and
+        # another each run, so a run never meets the last one's late traffic
+        domain, lock = lock_domain_id(start=os.getpid() + i)
+        try:
+            clean, stop_s, why = one_run(mode, domain, dump=a.dump)
+        finally:
+            lock.close()
         s = stats[mode]
         s[0] += 1
         s[1] += int(clean)

@@ -81,7 +81,7 @@ YAW_THRUST_FLOOR = TWR_ODD
 thrust-to-weight below which ``VehicleParams`` warns of too little margin to tilt and hold
 altitude). A vehicle whose loops' thrust cap is near its weight (the 30 % heavy one of
 figure8_wind: thrust-to-weight 1.48, 0.9 cap = 1.33 weights) keeps the old priority, thrust over
-yaw: its loops need that thrust to hold altitude (docs/results.md, "Mixer at full throttle")."""
+yaw: its loops need that thrust to hold altitude (docs/mixer.md)."""
 
 
 @numba.njit(**JIT)
