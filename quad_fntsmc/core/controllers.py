@@ -219,7 +219,7 @@ def _fill_meas(meas, sv, adapt):
 
 @numba.njit(**JIT)
 def _clock_dt(work, i, t):
-    """dt [s] of a half at ``t`` [s], as :meth:`_Half._dt`, from its clock ``work[i:i + 2]``
+    """dt [s] of a half at ``t`` [s] from its clock ``work[i:i + 2]``
     (last finite t, NaN before the first; nominal dt); the clock keeps ``t`` when finite."""
     t_prev = work[i]
     if np.isnan(t_prev) or not np.isfinite(t):
@@ -402,15 +402,8 @@ class _Half:
         self._clock[0] = np.nan if t is None else t
 
     def _dt(self, t):
-        t = float(t)
-        t_prev = self._clock.item(0)
-        if math.isnan(t_prev) or not math.isfinite(t):
-            dt = self.dt_nominal
-        else:
-            dt = min(max(t - t_prev, DT_MIN), DT_MAX)
-        if math.isfinite(t):
-            self._clock[0] = t
-        return dt
+        """dt [s] of an update at ``t`` [s] (the cascade's kernel computes it the same way)."""
+        return _clock_dt(self._clock, 0, float(t))
 
 
 class PositionController(_Half):
@@ -523,9 +516,6 @@ class CascadeController:
         w[W_CTL:W_CTL + 3] = ends[:3]
         pos.params, pos.mem = ctl[:ends[0]], ctl[ends[0]:ends[1]]
         att.params, att.mem = ctl[ends[1]:ends[2]], ctl[ends[2]:]
-        # a plain int: numba's dispatch types it in C, a Kind literal costs 4 us more per call
-        # (the first update then compiles every controller's branch, once, into the cache)
-        self._kind = KIND[name]
         # setpoint / info: an object (set by assignment or the general path) or the work array
         # (W_SP / W_INFO, written by cascade_step; the object is built on first access); the
         # cascade reads its outputs by slicing self._work, never through views kept aside
@@ -579,8 +569,10 @@ class CascadeController:
         if type(state) is not State or type(ref) is not Reference or \
                 not (due or self._sp_in_work):
             return self._update_halves(t, state, ref, adapt, due)
-        cascade_step(self._kind, due, float(t), 1.0 if adapt else 0.0, state._c, ref._c,
-                     self._work, self._ctl)
+        # the kind as a plain int: numba's dispatch types it in C, a Kind object costs 4 us
+        # more per call (the first update then compiles every controller's branch, once)
+        cascade_step(self.position.kind, due, float(t), 1.0 if adapt else 0.0, state._c,
+                     ref._c, self._work, self._ctl)
         if due:
             self._sp_obj = self._info_obj = None
             self._sp_in_work = self._info_in_work = True

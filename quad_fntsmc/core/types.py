@@ -10,7 +10,6 @@ import numpy as np
 
 from quad_fntsmc.core import layout as L
 
-_ZERO3 = (0.0, 0.0, 0.0)
 _F64 = np.dtype(np.float64)
 _ND = np.ndarray
 _new = object.__new__
@@ -78,19 +77,12 @@ class _Packed:
         v = d[name] = d['_c'][sl]
         return v
 
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-
     def __getstate__(self):
+        """Pickle and copy: the fields' views are left out, and made again from ``_c``."""
         d = self.__dict__
         if '_c' not in d:           # built with its fields (Command's own __init__)
             return dict(d)
         return {k: v for k, v in d.items() if k not in self._VIEWS}
-
-    def __copy__(self):
-        obj = _new(type(self))
-        obj.__dict__.update(self.__getstate__())
-        return obj
 
 
 @dataclass(frozen=True, init=False)
