@@ -7,6 +7,7 @@ import os
 import signal
 import sys
 import threading
+import time
 
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
@@ -192,8 +193,52 @@ is left to the launcher's SIGKILL."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
+COMPILE_STOP_S = 1.0
+"""From a stop signal, a process still up this long (wall time) while another thread holds
+numba's compiler lock exits 0 at once (:func:`_stop_if_compiling`)."""
+
+
 def _arm_shutdown_watchdog():
     faulthandler.dump_traceback_later(SHUTDOWN_GRACE_S, exit=True)
+
+
+def _compiler_busy():
+    """True while a thread other than the caller holds numba's global compiler lock (compiling a
+    kernel, or loading one from the cache); False when numba is not loaded or the lock is free."""
+    mod = sys.modules.get('numba.core.compiler_lock')
+    lock = getattr(getattr(mod, 'global_compiler_lock', None), '_lock', None)
+    if lock is None or not lock.acquire(blocking=False):
+        return lock is not None
+    lock.release()
+    return False
+
+
+def _stop_if_compiling(signalled_at, poll_s=0.02, window_s=0.5):
+    """Called by the stop-signal thread: a node compiling its kernels (the first run after an
+    install or a core edit compiles for 10-30 s of CPU) cannot reach the end of its callback
+    within the 2 s a stop may take, and a compile does not stop half-way. So if the process is
+    still up ``COMPILE_STOP_S`` after the signal and, polled for ``window_s`` more, numba's
+    compiler lock is held by another thread, the process ends here with code 0: output flushed,
+    exit handlers and the ROS context's teardown skipped (the main thread is inside the
+    compiler; the DDS participant then leaves its peers' graph by its lease, not at once). What
+    was being compiled is not cached; the next start compiles it again. A process stuck
+    anywhere else is left to the watchdog (:data:`SHUTDOWN_GRACE_S`, stacks printed, exit 1)."""
+    delay = signalled_at + COMPILE_STOP_S - time.monotonic()
+    if delay > 0:
+        time.sleep(delay)
+    end = time.monotonic() + window_s
+    while True:
+        if _compiler_busy():
+            print('[quad_fntsmc] stopped while compiling kernels: exiting without finishing '
+                  'the compile (it is not cached)', file=sys.stderr, flush=True)
+            try:
+                sys.stdout.flush()
+            except (OSError, ValueError):
+                pass
+            os._exit(0)
+        if time.monotonic() >= end:
+            return
+        time.sleep(poll_s)
 
 
 def _stop_signals_without_keyboard_interrupt():
@@ -223,7 +268,9 @@ def _stop_signals_without_keyboard_interrupt():
     def watch():
         while not any(b in STOP_SIGNALS for b in os.read(read_fd, 64)):
             pass
+        signalled_at = time.monotonic()
         _arm_shutdown_watchdog()
+        _stop_if_compiling(signalled_at)
     threading.Thread(target=watch, name='stop-signal-watch', daemon=True).start()
     return ros_has_it.set
 

@@ -143,3 +143,47 @@ def test_a_node_stuck_in_c_prints_where_and_exits(ros_env, tmp_path):
     assert rc == 1, text
     assert SHUTDOWN_GRACE_S - 0.1 < took < SHUTDOWN_GRACE_S + 1.5, f'{took:.2f} s'
     assert 'Timeout' in text and 'in stuck_in_c' in text, text
+
+
+COMPILING = r"""
+import sys
+import numba
+from rclpy.node import Node
+from quad_fntsmc.nodes.common import run
+
+
+def kernel(x):
+    s = 0.0
+    for i in range(x.shape[0]):
+        s += x[i] * x[i] - 0.5 * x[i]
+    return s
+
+
+class Compiling(Node):
+    '''A first run on an empty kernel cache: one callback compiling for many seconds.'''
+
+    def __init__(self):
+        super().__init__('compiling')
+        self.create_timer(0.01, self.compile_kernels)
+
+    def compile_kernels(self):
+        print('compiling', flush=True)
+        for _ in range(200):                # ~0.1-0.3 s each: longer than any stop may take
+            numba.njit(cache=False)(kernel).compile('float64(float64[:])')
+
+
+sys.exit(run(Compiling))
+"""
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_a_node_compiling_its_kernels_stops_within_2_s(ros_env, tmp_path, signum):
+    """A stop signal in a numba compile (a first run after an install or a core edit): exit 0
+    within 2 s (about COMPILE_STOP_S), not the watchdog's exit 1 once the compile is done."""
+    from quad_fntsmc.nodes.common import COMPILE_STOP_S
+    log = tmp_path / 'compiling.log'
+    rc, took = _stop(_start(COMPILING, ros_env, log, 'compiling', settle_s=0.5), signum, 15.0)
+    text = log.read_text()
+    assert rc == 0, text
+    assert 'stopped while compiling kernels' in text, text
+    assert COMPILE_STOP_S - 0.05 < took < 2.0, f'{took:.2f} s to exit:\n{text}'
