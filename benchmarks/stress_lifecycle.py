@@ -20,7 +20,9 @@ slowest stop [s]); exits 1 if any run was unclean.
 Measured on the 2-core machine: ``--modes sigint --runs 80 --dump`` 80 of 80 clean (slowest
 stop 0.27 s, load 4-8); ``--modes sigterm,peer,launcher --runs 150 --dump``: peer and launcher
 50 of 50 (0.24 s, 0.16 s), sigterm 49 of 50. The unclean one followed an edit of the core (a new
-kernel cache): the plant was compiling its mixer at the SIGTERM, and its watchdog ended it. An
+kernel cache): the plant was compiling its mixer at the SIGTERM, and its watchdog ended it (a node
+compiling at a stop signal now exits 0 at about 1 s: ``nodes.common.COMPILE_STOP_S``). Then
+``--modes sigterm --runs 50 --dump``: 49 of 50, the plant stuck in ``rcl_node_fini`` as below. An
 earlier ``--runs 200 --dump``, stopped after 152 runs: 38 of 38 for sigterm, peer and launcher,
 sigint 37 of 38, the plant once stuck in ``rcl_node_fini`` (rclpy ``Node.destroy_node``), ended
 by its shutdown watchdog at 3 s with exit 1. Before the fixes of ``nodes/common.run`` and the UDP profile
