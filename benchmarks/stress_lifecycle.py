@@ -22,7 +22,9 @@ stop 0.27 s, load 4-8); ``--modes sigterm,peer,launcher --runs 150 --dump``: pee
 50 of 50 (0.24 s, 0.16 s), sigterm 49 of 50. The unclean one followed an edit of the core (a new
 kernel cache): the plant was compiling its mixer at the SIGTERM, and its watchdog ended it (a node
 compiling at a stop signal now exits 0 at about 1 s: ``nodes.common.COMPILE_STOP_S``). Then
-``--modes sigterm --runs 50 --dump``: 49 of 50, the plant stuck in ``rcl_node_fini`` as below. An
+``--modes sigterm --runs 50 --dump``, twice: 49 of 50 each, a node stuck in ``rcl_node_fini`` as
+below (gdb: destroying its participant, Fast DDS ``set_listener`` waiting on a discovery listener
+callback that is blocked on a mutex). An
 earlier ``--runs 200 --dump``, stopped after 152 runs: 38 of 38 for sigterm, peer and launcher,
 sigint 37 of 38, the plant once stuck in ``rcl_node_fini`` (rclpy ``Node.destroy_node``), ended
 by its shutdown watchdog at 3 s with exit 1. Before the fixes of ``nodes/common.run`` and the UDP profile
@@ -55,12 +57,20 @@ PEER = 'attitude_controller'
 
 
 def dump_stacks(children):
-    """Print the native and Python stacks of every node in ``children`` ({name: pid}) that still
-    runs (py-spy, when installed)."""
+    """Print the stacks of every node in ``children`` ({name: pid}) that still runs: every
+    thread's native backtrace from gdb (when installed; it resolves the C++ frames of rcl and
+    Fast DDS that py-spy's unwinder may not), then py-spy's native and Python stacks (when
+    installed). gdb goes first: while it is attached the node is stopped, its watchdog too."""
     spy = shutil.which('py-spy') or str(Path(sys.executable).with_name('py-spy'))
+    gdb = shutil.which('gdb')
     for name, pid in children.items():
         if launcher.process_gone(pid):
             continue
+        if gdb:
+            out = subprocess.run([gdb, '-p', str(pid), '-batch', '-nx', '-ex',
+                                  'thread apply all bt 30'], capture_output=True, text=True,
+                                 timeout=120)
+            print(f'--- {name} (pid {pid}): gdb, every thread ---\n{out.stdout}---', flush=True)
         if not Path(spy).exists():
             print(f'  {name} (pid {pid}) still runs; install py-spy for its stacks', flush=True)
             continue
