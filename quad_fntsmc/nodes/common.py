@@ -230,12 +230,8 @@ def _stop_if_compiling(signalled_at, poll_s=0.02, window_s=0.5):
     while True:
         if _compiler_busy():
             print('[quad_fntsmc] stopped while compiling kernels: exiting without finishing '
-                  'the compile (it is not cached)', file=sys.stderr, flush=True)
-            try:
-                sys.stdout.flush()
-            except (OSError, ValueError):
-                pass
-            os._exit(0)
+                  'the compile (it is not cached)', file=sys.stderr)
+            _flush_and_exit(0)
         if time.monotonic() >= end:
             return
         time.sleep(poll_s)
@@ -288,6 +284,11 @@ def _end_process(code, context):
     atexit._run_exitfuncs()
     if context is not None:
         context.destroy()
+    _flush_and_exit(code)
+
+
+def _flush_and_exit(code):
+    """Flush stdout and stderr (a closed or broken stream is skipped), then ``os._exit(code)``."""
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
