@@ -11,6 +11,8 @@ NODES = [
     'position_controller = quad_fntsmc.nodes.position_controller_node:main',
     'attitude_controller = quad_fntsmc.nodes.attitude_controller_node:main',
     'plant = quad_fntsmc.nodes.plant_node:main',
+    # the nodes above in one process, on one executor (quad_fntsmc/nodes/composed.py)
+    'composed = quad_fntsmc.nodes.composed:main',
 ]
 
 setup(

@@ -37,6 +37,8 @@ ARGUMENTS = (
     ('use_sim_time', 'false', 'rclpy sim-time clocks in the nodes other than the plant'),
     ('duration_s', '0.0', 'plant stops after this sim time [s] (0 = never)'),
     ('record', 'false', 'also run ros2 bag record (needs rosbag2)'),
+    ('compose', 'false', 'run the nodes in one process on one executor (the composed '
+     'executable): the same nodes, topics and parameters'),
 )
 """(name, default (None: the package's params file), description) of every launch argument."""
 
@@ -52,6 +54,9 @@ def _nodes(context):
                   lockstep=_true(arg['lockstep']), backend=arg['backend'], level=arg['level'],
                   duration_s=float(arg['duration_s']), use_sim_time=_true(arg['use_sim_time']))
     files = [arg['params_file']]
+    if _true(arg['compose']):
+        return [_composed(graph, files + ([arg['plant_params_file']] if
+                                          arg['plant_params_file'] else []), arg['namespace'])]
     actions = []
     for spec in graph.nodes():
         extra = [arg['plant_params_file']] if spec.name == 'plant' and \
@@ -60,6 +65,24 @@ def _nodes(context):
                             namespace=arg['namespace'], output='screen', emulate_tty=True,
                             parameters=files + extra + [graph.parameters(spec.name)]))
     return actions
+
+
+def _composed(graph, files, namespace):
+    """One ``composed`` process: each node's launch parameters in a params file of its own
+    ``/**/<node>`` sections (a parameter dict of the action would reach every node of the
+    process); no ``name``, which would rename every node of the process."""
+    import tempfile
+
+    import yaml
+    overrides = {f'/**/{spec.name}': {'ros__parameters': graph.parameters(spec.name)}
+                 for spec in graph.nodes()}
+    with tempfile.NamedTemporaryFile('w', prefix='quad_fntsmc_composed_', suffix='.yaml',
+                                     delete=False) as f:
+        yaml.safe_dump(overrides, f, sort_keys=False)
+    names = ','.join(spec.name for spec in graph.nodes())
+    return Node(package=PACKAGE, executable='composed', namespace=namespace, output='screen',
+                emulate_tty=True, arguments=['--nodes', names],
+                parameters=files + [f.name])
 
 
 def generate_launch_description():

@@ -39,10 +39,12 @@ PROFILES_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FIL
 RANGE_VAR = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 
 
-def dds_env(env):
+def dds_env(env, composed=False):
     """Point ``env`` (a mapping, e.g. ``os.environ`` before ``rclpy.init``) at the graph's Fast
-    DDS profile (:data:`DDS_PROFILES`) and return it; left as it is when it already names a
-    profiles file, or asks for a discovery range other than LOCALHOST / SUBNET / unset.
+    DDS profile (:data:`DDS_PROFILES`; ``composed``: its ``_composed`` variant, for a process
+    that hands messages between its own nodes itself, ``nodes/intra.py``) and return it; left
+    as it is when it already names a profiles file, or asks for a discovery range other than
+    LOCALHOST / SUBNET / unset.
 
     Why: Fast DDS 2.14's shared-memory transport blocks a publish to a peer that was SIGKILLed,
     and a node's teardown, on that peer's port until its watchdog notices: 1 s, seen up to 5 s,
@@ -56,9 +58,22 @@ def dds_env(env):
     wanted = env.get(RANGE_VAR, '').upper()
     if any(env.get(name) for name in PROFILES_VARS) or wanted not in DDS_PROFILES:
         return env
-    from quad_fntsmc.core.config import find_config_file
-    path = str(find_config_file(DDS_PROFILES[wanted]).resolve())
+    path = _profile_path(DDS_PROFILES[wanted], composed)
     for name in PROFILES_VARS:
         env[name] = path
     env.pop(RANGE_VAR, None)
     return env
+
+
+def _profile_path(name, composed):
+    from quad_fntsmc.core.config import find_config_file
+    if composed:
+        name = name.replace('.xml', '_composed.xml')
+    return str(find_config_file(name).resolve())
+
+
+def ignores_local_endpoints(env):
+    """True when ``env`` names one of the graph's ``_composed`` profiles (:func:`dds_env`): a
+    participant that never matches its own readers with its own writers."""
+    names = {_profile_path(name, True) for name in set(DDS_PROFILES.values())}
+    return any(env.get(var) in names for var in PROFILES_VARS)

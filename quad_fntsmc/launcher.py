@@ -42,6 +42,8 @@ from quad_fntsmc.graph import NODES, Graph
 
 PARAMS_FILE = 'quad_fntsmc.yaml'
 DEFAULT_CONTROLLER = 'fntsmc_rbfnn'
+COMPOSED = 'composed'
+"""The name of the one child process of ``--compose``."""
 PLANT_DURATION_MARGIN_S = 0.5
 """The plant runs this much sim time past ``--duration`` (the launcher decides the end)."""
 UPSTREAM_STREAMS = {'wrench': ('reference', 'attitude_setpoint', 'wrench'),
@@ -395,6 +397,16 @@ def node_command(cfg, node, module, python=None, overrides_file=None, monitored=
     return argv
 
 
+def composed_command(cfg, overrides_file, python=None, monitored=False):
+    """argv of the one process of ``--compose``: every node of the graph on one executor
+    (``nodes.composed``); each node's launch overrides reach it by name from ``overrides_file``
+    (a ``-p`` would reach every node of the process)."""
+    names = ','.join(name for name, _m in cfg.graph(monitored).nodes())
+    return [python or sys.executable, '-m', 'quad_fntsmc.nodes.composed', '--nodes', names,
+            '--ros-args', '--params-file', str(cfg.params_file), '--params-file',
+            str(overrides_file), '-r', f'__ns:={cfg.namespace}']
+
+
 def child_env():
     """Our environment, plus this package on PYTHONPATH (a source checkout run from anywhere)."""
     env = dict(os.environ)
@@ -547,6 +559,9 @@ def build_parser():
                         '(real thrust) when it is not set')
     p.add_argument('--lockstep', action='store_true',
                    help='step the graph in lockstep on /clock (as fast as it can go)')
+    p.add_argument('--compose', action='store_true',
+                   help='run every node in one process, on one executor (the same nodes, '
+                        'topics and parameters; no DDS hop between processes)')
     p.add_argument('--record', metavar='DIR', help='write a rosbag2 of the graph\'s topics '
                    '(during the run: a killed launcher loses at most the last second)')
     p.add_argument('--json', action='store_true', help='print one JSON object')
@@ -702,9 +717,12 @@ class _MissionRun:
 
 def _run(cfg, args, overrides_file):
     from quad_fntsmc import recording
-    children = [Child(name, node_command(cfg, name, module, overrides_file=overrides_file,
-                                         monitored=True))
-                for name, module in cfg.graph(monitored=True).nodes()]
+    if args.compose:
+        children = [Child(COMPOSED, composed_command(cfg, overrides_file, monitored=True))]
+    else:
+        children = [Child(name, node_command(cfg, name, module, overrides_file=overrides_file,
+                                             monitored=True))
+                    for name, module in cfg.graph(monitored=True).nodes()]
     group = ProcessGroup(children, env=child_env(), echo=not args.quiet)
     monitor = Monitor(cfg, record=bool(args.record))
     capture = monitor.capture

@@ -26,6 +26,7 @@ NODE_MODULES = {
     'position_controller': 'position_controller_node',
     'attitude_controller': 'attitude_controller_node',
     'plant': 'plant_node',
+    'composed': 'composed',     # the four above in one process
 }
 START_TIMEOUT_S = 60.0  # a cold numba cache compiles the kernels on the first start
 ALIVE_S = 3.0
@@ -103,7 +104,7 @@ def _setup_py_nodes():
     raise AssertionError(msg)
 
 
-def test_setup_py_declares_the_four_nodes():
+def test_setup_py_declares_every_node():
     nodes = _setup_py_nodes()
     assert set(nodes) == set(NODE_MODULES)
     for name, module in NODE_MODULES.items():

@@ -482,6 +482,25 @@ def test_lockstep_hover_json_record_and_plot(ros_env, tmp_path):
 
 
 @needs_nodes
+def test_composed_lockstep_is_the_offline_flight(ros_env, tmp_path):
+    """``--compose``: one child process; the launcher's monitor (another process) sees every
+    step, and the figures are the offline simulator's (same kernels, same inputs)."""
+    from quad_fntsmc.core import sim
+    from quad_fntsmc.core.scenarios import get_scenario
+    run = LauncherProcess(['--scenario', 'helix_disturbed', '--lockstep', '--compose',
+                           '--duration', '8', '--json', '--quiet', *FAST_FAIL], ros_env, tmp_path)
+    out = run.finish(timeout=120)
+    assert run.proc.returncode == 0, run.stderr()
+    result = json.loads(out.strip().splitlines()[-1])
+    assert [n['name'] for n in result['nodes']] == [launcher.COMPOSED]
+    assert result['nodes'][0]['exit_code'] == 0
+    assert result['samples'] == 4000 and result['warnings'] == [], result
+    offline = sim.run(get_scenario('helix_disturbed').with_(duration=8.0), 'fntsmc_rbfnn')
+    assert result['rmse_position_m'] == pytest.approx(offline.metrics['rmse_position_m'],
+                                                      rel=1e-6)
+
+
+@needs_nodes
 def test_a_dead_node_stops_the_graph(ros_env, tmp_path):
     run = LauncherProcess(['--scenario', 'hover', '--lockstep', '--duration', '600', *FAST_FAIL],
                           ros_env, tmp_path)

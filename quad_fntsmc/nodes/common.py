@@ -18,7 +18,7 @@ from rclpy.task import Future
 from std_msgs.msg import Float64
 
 from quad_fntsmc.core.scenarios import SCENARIO_NAMES, get_scenario
-from quad_fntsmc.domain import dds_env
+from quad_fntsmc.domain import dds_env, ignores_local_endpoints
 from quad_fntsmc.errors import ConfigError, LinkError
 from quad_fntsmc.nodes import conversions as C, qos
 from quad_fntsmc.nodes.cdr import CdrError
@@ -299,33 +299,53 @@ def _flush_and_exit(code):
 
 def run(node_cls, args=None):
     """Jazzy main(): init, spin, clean shutdown; returns the exit code, 1 with its message on a
-    ConfigError. Called from a process's main thread (a node's ``main``), it ends the process
-    with that code itself (:func:`_end_process`). Fast DDS runs on our UDP-only profile unless
-    the environment names a profiles file (:func:`quad_fntsmc.domain.dds_env`)."""
+    ConfigError. ``node_cls``: a node class, or a sequence of them, constructed in that order
+    and spun on one executor in this process (``nodes.composed``). Called from a process's main
+    thread (a node's ``main``), it ends the process with that code itself
+    (:func:`_end_process`). Fast DDS runs on our UDP-only profile unless the environment names a
+    profiles file (:func:`quad_fntsmc.domain.dds_env`)."""
+    classes = tuple(node_cls) if isinstance(node_cls, (list, tuple)) else (node_cls,)
     process_main = threading.current_thread() is threading.main_thread()
-    node = executor = context = None
+    nodes = []
+    executor = context = bus = None
+    current = classes[0]
     code = 0
     try:
         handed_over = _stop_signals_without_keyboard_interrupt() if process_main else None
-        dds_env(os.environ)     # UDP, no shared memory (quad_fntsmc.domain.dds_env says why)
+        # UDP, no shared memory (quad_fntsmc.domain.dds_env says why); several nodes: the
+        # profile whose participant leaves the hand-over between them to nodes/intra.py
+        dds_env(os.environ, composed=len(classes) > 1)
+        if len(classes) > 1 and ignores_local_endpoints(os.environ):
+            from quad_fntsmc.nodes.intra import LocalBus, composed_class
+            bus = LocalBus()
+            classes = tuple(composed_class(cls, bus) for cls in classes)
+        elif len(classes) > 1:
+            print('[quad_fntsmc] warning: a profiles file of your own is in use: the composed '
+                  'nodes talk to each other through DDS', file=sys.stderr, flush=True)
         rclpy.init(args=args)
         context = rclpy.get_default_context()
         if handed_over is not None:
             handed_over()
         context.on_shutdown(_arm_shutdown_watchdog)
-        node = node_cls()
+        for current in classes:
+            nodes.append(current())
+        if bus is not None:
+            bus.start(nodes[0])
         executor = make_executor()
-        rclpy.spin(node, executor=executor)
+        for node in nodes:
+            executor.add_node(node)
+        while context.ok():
+            executor.spin_once()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as exc:
-        print(f'[{node_cls.__name__}] configuration error: {exc}', file=sys.stderr, flush=True)
+        print(f'[{current.__name__}] configuration error: {exc}', file=sys.stderr, flush=True)
         code = 1
     except LinkError as exc:
-        print(f'[{node_cls.__name__}] link error: {exc}', file=sys.stderr, flush=True)
+        print(f'[{current.__name__}] link error: {exc}', file=sys.stderr, flush=True)
         code = 1
     except rclpy.exceptions.ParameterException as exc:
-        print(f'[{node_cls.__name__}] parameter error: {exc}', file=sys.stderr, flush=True)
+        print(f'[{current.__name__}] parameter error: {exc}', file=sys.stderr, flush=True)
         code = 1
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else 0
@@ -333,7 +353,10 @@ def run(node_cls, args=None):
         if rclpy.ok():
             raise
     finally:
-        if node is not None:
+        if executor is not None:
+            for node in nodes:
+                executor.remove_node(node)
+        for node in reversed(nodes):
             node.destroy_node()
         if executor is not None:
             executor.shutdown()

@@ -1,4 +1,5 @@
-"""Lockstep: the four node processes reproduce the offline simulator (core.sim.run)."""
+"""Lockstep: the four node processes, or the four nodes composed in one process
+(``nodes.composed``), reproduce the offline simulator (core.sim.run)."""
 
 import numpy as np
 import pytest
@@ -35,15 +36,16 @@ LOCKSTEP = """
 """
 
 
-@pytest.mark.parametrize('scenario,duration_s,position_rate_hz', [
-    ('helix_disturbed', 12.0, None),  # disturbances from t = 10 s, figures from t = 5 s
-    ('helix', 8.0, 100.0),            # the position loop every 5th step: the setpoint stands
+@pytest.mark.parametrize('scenario,duration_s,position_rate_hz,composed', [
+    ('helix_disturbed', 12.0, None, False),  # disturbances from t = 10 s, figures from t = 5 s
+    ('helix', 8.0, 100.0, False),            # the position loop every 5th step: the setpoint stands
+    ('helix_disturbed', 12.0, None, True),   # one process: the hand-overs of nodes/intra.py
 ])
 def test_lockstep_graph_matches_offline_simulator(launch, probe, tmp_path, scenario, duration_s,
-                                                  position_rate_hz):
+                                                  position_rate_hz, composed):
     """rmse_position_m through the graph is within 10 % of the offline run (same duration), and
     the flight is the offline one sample by sample."""
-    ns = f'/ls_{scenario}'
+    ns = f'/ls_{scenario}{"_composed" if composed else ""}'
     sc = get_scenario(scenario).with_(duration=duration_s)
     if position_rate_hz:
         sc = sc.with_(position_rate_hz=position_rate_hz)
@@ -52,11 +54,17 @@ def test_lockstep_graph_matches_offline_simulator(launch, probe, tmp_path, scena
     params = write_params(tmp_path, LOCKSTEP.format(duration=duration_s, scenario=scenario,
                                                     position_rate_hz=sc.position_rate_hz))
     from conftest import CONFIG
-    for module in NODES:
-        launch(module, ns, (CONFIG, params))
-    # every reference is published in answer to the plant's /clock: once matched, none is missed
-    assert probe.wait_for(lambda: probe.matched(f'{ns}/reference'), 60.0)
-    plant = launch('plant_node', ns, (CONFIG, params))
+    if composed:
+        # the plant holds step 0 until the probe has matched ground truth, and a moment more
+        # (AUDIENCE_SETTLE_S): the process's endpoints are discovered together
+        plant = launch('composed', ns, (CONFIG, params))
+    else:
+        for module in NODES:
+            launch(module, ns, (CONFIG, params))
+        # every reference is published in answer to the plant's /clock: once matched, none is
+        # missed
+        assert probe.wait_for(lambda: probe.matched(f'{ns}/reference'), 60.0)
+        plant = launch('plant_node', ns, (CONFIG, params))
     assert plant.wait(180.0) == 0, plant.output()[-3000:]
     n_steps = int(round(duration_s * sc.control_rate_hz))
     n_refs = int(round(duration_s * sc.position_rate_hz))   # one per position period
