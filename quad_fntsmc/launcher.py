@@ -339,6 +339,10 @@ def resolve_config(args):
         msg = f'--level {level!r}: one of {", ".join(LEVELS)}'
         raise ConfigError(msg)
     mavlink = ()
+    if backend == 'mavlink' and getattr(args, 'compose', False):
+        msg = ('--compose: composes the simulated graph; over an autopilot the loops run at its '
+               'stream rate, separate processes cost nothing there: drop --compose')
+        raise ConfigError(msg)
     if backend == 'mavlink':
         if lockstep:
             msg = '--lockstep: an autopilot streams in real time; drop --lockstep'
@@ -397,14 +401,21 @@ def node_command(cfg, node, module, python=None, overrides_file=None, monitored=
     return argv
 
 
+def composed_ros_args(cfg, overrides_file, quiet=False):
+    """The ROS arguments of the graph's nodes composed in one process: each node's launch
+    overrides reach it by name from ``overrides_file`` (a ``-p`` would reach every node of the
+    process); ``quiet``: warnings and errors only."""
+    args = ['--ros-args', '--params-file', str(cfg.params_file), '--params-file',
+            str(overrides_file), '-r', f'__ns:={cfg.namespace}']
+    return args + (['--log-level', 'warn'] if quiet else [])
+
+
 def composed_command(cfg, overrides_file, python=None, monitored=False):
-    """argv of the one process of ``--compose``: every node of the graph on one executor
-    (``nodes.composed``); each node's launch overrides reach it by name from ``overrides_file``
-    (a ``-p`` would reach every node of the process)."""
+    """argv of one ``nodes.composed`` process running every node of the graph on one executor
+    (``ros2 run quad_fntsmc composed`` with the launcher's parameters)."""
     names = ','.join(name for name, _m in cfg.graph(monitored).nodes())
     return [python or sys.executable, '-m', 'quad_fntsmc.nodes.composed', '--nodes', names,
-            '--ros-args', '--params-file', str(cfg.params_file), '--params-file',
-            str(overrides_file), '-r', f'__ns:={cfg.namespace}']
+            *composed_ros_args(cfg, overrides_file)]
 
 
 def child_env():
@@ -434,21 +445,127 @@ def warm_numba_cache(cfg):
 
 
 # ---------------------------------------------------------------------------------------------
+# --compose: the graph in this process
+class InProcessChild(Child):
+    """The graph's nodes composed in the launcher's process, reported as one child
+    (:data:`COMPOSED`): its pid is the launcher's, its exit code 1 once a node failed."""
+
+    code: Optional[int] = None
+
+    @property
+    def pid(self):
+        """The launcher's pid."""
+        return os.getpid()
+
+    @property
+    def returncode(self):
+        """None while the nodes run; 0 once stopped, 1 once a node failed."""
+        return self.code
+
+    def alive(self):
+        """True while the nodes run."""
+        return self.code is None
+
+    def signal(self, signum):
+        """Nothing to signal: :meth:`InProcessGraph.stop` stops the nodes."""
+
+
+class InProcessGraph:
+    """``--compose``: the graph's nodes constructed in this process on the monitor's context,
+    bus and executor (``nodes/intra.py``), with the ProcessGroup calls the run uses. The monitor
+    spins them (:meth:`Monitor.spin_for`); a node's exception, at construction or in a callback,
+    stops them and is reported with its traceback as the output of :data:`COMPOSED`."""
+
+    def __init__(self, cfg, monitor):
+        self.cfg, self.monitor = cfg, monitor
+        self.child = InProcessChild(COMPOSED, ())
+        self.children = [self.child]
+        self.nodes = []
+        monitor.graph = self
+
+    def start(self, names=None):
+        """Construct every node of the graph, in start order (the plant last), once."""
+        if self.nodes or self.child.code is not None:
+            return
+        from quad_fntsmc.nodes.composed import node_classes
+        from quad_fntsmc.nodes.intra import composed_class
+        names = [name for name, _m in self.cfg.graph(monitored=True).nodes()]
+        try:
+            for cls in node_classes(names):
+                node = composed_class(cls, self.monitor.bus)(context=self.monitor.context)
+                self.nodes.append(node)
+                self.monitor.executor.add_node(node)
+        except Exception as exc:    # noqa: BLE001 - a node refused its parameters: reported
+            self._failed(exc)
+
+    def spin_once(self, executor, timeout_s):
+        """One executor pass; False once the nodes failed (and were stopped)."""
+        if self.child.code is not None:
+            time.sleep(timeout_s)
+            return False
+        try:
+            executor.spin_once(timeout_sec=timeout_s)
+        except Exception as exc:    # noqa: BLE001 - a node's callback raised: reported
+            self._failed(exc)
+            return False
+        return True
+
+    def _failed(self, exc):
+        import traceback
+        self.child.tail.extend(traceback.format_exception(exc)[-TAIL_LINES:])
+        self.stop(code=1)
+
+    def first_exited(self):
+        """The child once a node failed, else None."""
+        return self.child if self.child.code is not None else None
+
+    def stop(self, grace_s=None, kill_after_s=None, code=0):
+        """Remove and destroy every node (the plant's backend first); ``{name: code}``."""
+        while self.nodes:
+            node = self.nodes.pop()
+            try:
+                self.monitor.executor.remove_node(node)
+                node.destroy_node()
+            except Exception as exc:   # noqa: BLE001 - reported, the others still stop
+                self.child.tail.append(f'{type(node).__name__}: {exc}')
+                code = 1
+        if self.child.code is None:
+            self.child.code = code
+        return {COMPOSED: self.child.code}
+
+
+# ---------------------------------------------------------------------------------------------
 # in-process monitor
 class Monitor:
     """An rclpy node (own context, no signal handlers) capturing the graph's topics raw."""
 
-    def __init__(self, cfg, record):
+    def __init__(self, cfg, record, ros_args=None):
         import rclpy
+        from rclpy.node import Node
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
         from quad_fntsmc import recording
-        from quad_fntsmc.domain import dds_env
-        dds_env(os.environ)     # the nodes' transport (UDP, no shared memory), before init
+        from quad_fntsmc.domain import dds_env, ignores_local_endpoints
+        # the nodes' transport (UDP, no shared memory), before init; ``ros_args`` (--compose):
+        # the graph's nodes join this context, and its participant leaves the hand-over between
+        # them and to this monitor to nodes/intra.py
+        dds_env(os.environ, composed=ros_args is not None)
+        self.bus = None
+        node_cls = Node
+        if ros_args is not None:
+            if not ignores_local_endpoints(os.environ):
+                msg = ('--compose: a Fast DDS profiles file of your own is named '
+                       '(FASTRTPS_DEFAULT_PROFILES_FILE); it would deliver each message twice '
+                       'in the process: unset it, or run without --compose')
+                raise ConfigError(msg)
+            from quad_fntsmc.nodes.intra import LocalBus, composed_class
+            self.bus = LocalBus()
+            node_cls = composed_class(Node, self.bus)
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('launch_monitor', namespace=cfg.namespace,
-                                      context=self.context, enable_rosout=False)
+        rclpy.init(args=None if ros_args is None else ['quad-fntsmc', *ros_args],
+                   context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = node_cls('launch_monitor', namespace=cfg.namespace, context=self.context,
+                             enable_rosout=False)
         # over an autopilot (no ground truth) the figures come from its estimate, odom
         self.truth = 'odom' if cfg.backend == 'mavlink' else 'ground_truth'
         self.capture = recording.Capture(recording.streams(record, self.truth), self.truth)
@@ -463,6 +580,10 @@ class Monitor:
                 raw=True))
         self.executor = self._make_executor()
         self.executor.add_node(self.node)
+        if self.bus is not None:
+            self.bus.start(self.node)
+        self.graph = None
+        """--compose: the :class:`InProcessGraph` spun on this executor."""
         self.bag = None
         """A :class:`~quad_fntsmc.recording.BagStream` flushed while spinning (``--record``)."""
 
@@ -473,23 +594,31 @@ class Monitor:
         return make_executor(self.context)
 
     def matched(self, keys):
-        """True when every stream in ``keys`` has at least one matched publisher."""
-        return all(self.subs[k].get_publisher_count() > 0 for k in keys)
+        """True when every stream in ``keys`` has at least one matched publisher (composed:
+        always; the nodes of this process hand their messages over directly)."""
+        return self.bus is not None or all(self.subs[k].get_publisher_count() > 0
+                                           for k in keys)
 
     def spin_for(self, seconds):
-        """Process incoming messages for ``seconds`` of wall time."""
+        """Process incoming messages for ``seconds`` of wall time (composed: and run the graph's
+        nodes; an exception of theirs ends their :class:`InProcessGraph`, not the launcher)."""
         deadline = time.monotonic() + seconds
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
                 return
-            self.executor.spin_once(timeout_sec=min(left, 0.05))
+            if self.graph is None:
+                self.executor.spin_once(timeout_sec=min(left, 0.05))
+            elif not self.graph.spin_once(self.executor, min(left, 0.05)):
+                return
             if self.bag is not None:
                 self.bag.flush()
 
     def close(self):
-        """Destroy the node and shut the private context down."""
+        """Destroy the node (and the composed graph's) and shut the private context down."""
         import rclpy
+        if self.graph is not None:
+            self.graph.stop()
         try:
             self.executor.shutdown()
         except Exception:  # noqa: BLE001 - best effort at teardown
@@ -560,8 +689,9 @@ def build_parser():
     p.add_argument('--lockstep', action='store_true',
                    help='step the graph in lockstep on /clock (as fast as it can go)')
     p.add_argument('--compose', action='store_true',
-                   help='run every node in one process, on one executor (the same nodes, '
-                        'topics and parameters; no DDS hop between processes)')
+                   help="run every node in the launcher's process, on one executor with the "
+                        'monitor (the same nodes, topics and parameters; no DDS hop between '
+                        'them; simulator only)')
     p.add_argument('--record', metavar='DIR', help='write a rosbag2 of the graph\'s topics '
                    '(during the run: a killed launcher loses at most the last second)')
     p.add_argument('--json', action='store_true', help='print one JSON object')
@@ -718,13 +848,16 @@ class _MissionRun:
 def _run(cfg, args, overrides_file):
     from quad_fntsmc import recording
     if args.compose:
-        children = [Child(COMPOSED, composed_command(cfg, overrides_file, monitored=True))]
+        monitor = Monitor(cfg, record=bool(args.record),
+                          ros_args=composed_ros_args(cfg, overrides_file, args.quiet))
+        group = InProcessGraph(cfg, monitor)
+        children = group.children
     else:
         children = [Child(name, node_command(cfg, name, module, overrides_file=overrides_file,
                                              monitored=True))
                     for name, module in cfg.graph(monitored=True).nodes()]
-    group = ProcessGroup(children, env=child_env(), echo=not args.quiet)
-    monitor = Monitor(cfg, record=bool(args.record))
+        group = ProcessGroup(children, env=child_env(), echo=not args.quiet)
+        monitor = Monitor(cfg, record=bool(args.record))
     capture = monitor.capture
     bag = bag_file = None
     if args.record:  # on disk from the start: a killed launcher leaves it readable

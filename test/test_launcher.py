@@ -483,12 +483,14 @@ def test_lockstep_hover_json_record_and_plot(ros_env, tmp_path):
 
 @needs_nodes
 def test_composed_lockstep_is_the_offline_flight(ros_env, tmp_path):
-    """``--compose``: one child process; the launcher's monitor (another process) sees every
+    """``--compose``: the nodes in the launcher's process; its monitor and recorder see every
     step, and the figures are the offline simulator's (same kernels, same inputs)."""
     from quad_fntsmc.core import sim
     from quad_fntsmc.core.scenarios import get_scenario
+    bag = tmp_path / 'bag'
     run = LauncherProcess(['--scenario', 'helix_disturbed', '--lockstep', '--compose',
-                           '--duration', '8', '--json', '--quiet', *FAST_FAIL], ros_env, tmp_path)
+                           '--duration', '8', '--json', '--quiet', '--record', str(bag),
+                           *FAST_FAIL], ros_env, tmp_path)
     out = run.finish(timeout=120)
     assert run.proc.returncode == 0, run.stderr()
     result = json.loads(out.strip().splitlines()[-1])
@@ -498,6 +500,49 @@ def test_composed_lockstep_is_the_offline_flight(ros_env, tmp_path):
     offline = sim.run(get_scenario('helix_disturbed').with_(duration=8.0), 'fntsmc_rbfnn')
     assert result['rmse_position_m'] == pytest.approx(offline.metrics['rmse_position_m'],
                                                       rel=1e-6)
+    counts = recording.read_bag_counts(bag)
+    for topic in ('/ground_truth/odom', '/reference', '/attitude_setpoint', '/wrench_cmd'):
+        assert counts.get(topic, 0) >= 4000, (topic, counts)
+
+
+@needs_nodes
+def test_composed_failures_are_reported_and_ctrl_c_stops_it(ros_env, tmp_path):
+    """A node of the composed graph that refuses its parameters ends the run with its reason
+    (exit 1); --compose over an autopilot is refused (exit 2); Ctrl-C stops a composed
+    real-time run at once with the figures of what ran."""
+    import yaml
+    data = yaml.safe_load((REPO / 'config' / 'quad_fntsmc.yaml').read_text())
+    data.setdefault('/**/position_controller', {})['ros__parameters'] = {
+        'fntsmc.alpha': [1.5, 0.7, 0.7]}
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(yaml.safe_dump(data))
+    run = LauncherProcess(['--scenario', 'hover', '--lockstep', '--compose', '--params', str(bad),
+                           '--quiet', *FAST_FAIL], ros_env, tmp_path)
+    run.finish(timeout=60)
+    assert run.proc.returncode == launcher.EXIT_FAILED, run.stderr()
+    assert "node 'composed' exited (exit code 1)" in run.stderr()
+    assert 'fntsmc.alpha' in run.stderr()
+
+    refused = subprocess.run([sys.executable, '-m', 'quad_fntsmc.launcher', '--sitl', 'ardupilot',
+                              '--scenario', 'hover', '--compose'], env=ros_env,
+                             capture_output=True, text=True, timeout=60)
+    assert refused.returncode == launcher.EXIT_USAGE and '--compose' in refused.stderr
+
+    run = LauncherProcess(['--scenario', 'hover', '--compose', '--duration', '600', '--quiet',
+                           *FAST_FAIL], ros_env, tmp_path)
+    try:
+        assert run.wait_for('graph running', timeout=60), run.stderr()
+        time.sleep(1.0)
+        t = time.monotonic()
+        run.proc.send_signal(signal.SIGINT)
+        out = run.finish(timeout=30)
+        took = time.monotonic() - t
+    finally:
+        if run.proc.poll() is None:
+            run.proc.kill()
+    assert run.proc.returncode == launcher.EXIT_INTERRUPTED, run.stderr()
+    assert took < 2.0, took
+    assert 'rmse_position_m' in out and 'did not stop cleanly' not in run.stderr()
 
 
 @needs_nodes

@@ -62,13 +62,21 @@ def decode_input(node, parse, buf):
 
 class Audience:
     """A publisher's matched-subscriber count, kept by its ``matched`` QoS event, so a hot path
-    reads an attribute instead of asking DDS (``get_subscription_count``) on every message."""
+    reads an attribute instead of asking DDS (``get_subscription_count``) on every message.
+    ``count`` = the subscribers DDS matched plus those of the same process that
+    ``nodes/intra.py`` hands messages to (``local``; DDS does not match those there)."""
 
     def __init__(self):
-        self.count = 0
+        self.count = self.matched = self.local = 0
 
     def __call__(self, status):
-        self.count = status.current_count
+        self.matched = status.current_count
+        self.count = self.matched + self.local
+
+    def set_local(self, n):
+        """The number of subscriptions of this process the publisher reaches."""
+        self.local = int(n)
+        self.count = self.matched + self.local
 
 
 def audience_publisher(node, msg_type, topic, qos_profile):

@@ -84,8 +84,12 @@ def finite(*arrays):
     the small vectors of the hot paths, against microseconds for ``np.isfinite(a).all()``.
     Values so large that their sum overflows (beyond ~1e307) count as not finite too."""
     for a in arrays:
-        if isinstance(a, float):
+        kind = type(a)
+        if kind is float:
             if not math.isfinite(a):
+                return False
+        elif kind is np.ndarray and a.dtype.kind == 'f':
+            if not math.isfinite(sum(a.ravel().tolist())):
                 return False
         elif not math.isfinite(sum(np.ravel(np.asarray(a, dtype=np.float64)).tolist())):
             return False
@@ -154,9 +158,24 @@ def within(*arrays):
         for a in arrays)
 
 
+_LAST_ODOMETRY = [None, None]
+"""The last payload :func:`state_from_odometry_cdr` decoded and its result: the nodes of one
+process (``nodes/intra.py``) are handed the same ``bytes`` object, decoded once."""
+
+
 def state_from_odometry_cdr(buf):
     """(stamp ns, core State with velocity rotated into world ENU); State None if a field is
-    NaN/inf or beyond +-MAX_ABS, or the quaternion is zero."""
+    NaN/inf or beyond +-MAX_ABS, or the quaternion is zero. (The State is immutable: the same
+    one is returned for the same payload object.)"""
+    if buf is _LAST_ODOMETRY[0]:
+        return _LAST_ODOMETRY[1]
+    result = _state_from_odometry_cdr(buf)
+    if type(buf) is bytes:
+        _LAST_ODOMETRY[:] = buf, result
+    return result
+
+
+def _state_from_odometry_cdr(buf):
     stamp, _frame, _child, pose, twist = cdr.decode_odometry(buf)
     px, py, pz, qx, qy, qz, qw = pose
     bx, by, bz, wx, wy, wz = twist

@@ -27,12 +27,20 @@ with a warning, on any other rclpy. ``QUAD_FNTSMC_EXECUTOR=single`` selects rclp
 import contextlib
 import importlib.metadata
 import inspect
+import time
 
 from rclpy.executors import Executor, ShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.task import Task
 from rclpy.waitable import NumberOfEntities
 
+
+EVENTS_PERIOD_S = 0.05
+"""The QoS event handlers (rclpy's waitables: matched, incompatible QoS or type, ...) are in
+the wait set at most once per this wall time, not on every pass: they are a Python call each,
+two or three per publisher and subscription (over 8 % of a composed graph's CPU when polled on
+every pass), and none of them is urgent (a matched count 50 ms late starts a side stream 50 ms
+late)."""
 
 WRITTEN_FOR = ('7.1',)
 """rclpy versions (major.minor, ROS 2 Jazzy) whose private executor API this module uses."""
@@ -107,6 +115,7 @@ class LeanExecutor(Executor):
         super().__init__(context=context)
         self._entities = None
         self._pending = []      # coroutine Tasks not yet done
+        self._events_due = 0.0  # time.monotonic() from which the event handlers are waited on
 
     # ----- entity bookkeeping ---------------------------------------------------------------
     def _current(self):
@@ -132,7 +141,7 @@ class LeanExecutor(Executor):
     # ----- running callbacks ----------------------------------------------------------------
     def _call(self, callback, *args):
         result = callback(*args)
-        if inspect.isawaitable(result):
+        if result is not None and inspect.isawaitable(result):
             self._run_task(Task(_await, (result,), {}, executor=self))
 
     def _run_task(self, task):
@@ -175,8 +184,16 @@ class LeanExecutor(Executor):
             ws.add_guard_condition(gc.handle)
         for gc in ents.own_guards:
             ws.add_guard_condition(gc.handle)
-        for waitable in ents.waitables:
-            waitable.add_to_wait_set(ws)
+        now = time.monotonic()
+        events = bool(ents.waitables) and now >= self._events_due
+        if events:
+            self._events_due = now + EVENTS_PERIOD_S
+            for waitable in ents.waitables:
+                waitable.add_to_wait_set(ws)
+        elif ents.waitables:    # back for them within EVENTS_PERIOD_S
+            left = self._events_due - now
+            timeout_sec = left if timeout_sec is None or timeout_sec < 0 else \
+                min(timeout_sec, left)
         ws.wait(-1 if timeout_sec is None or timeout_sec < 0 else int(timeout_sec * 1e9))
         if self._is_shutdown:
             raise ShutdownException()
@@ -185,12 +202,12 @@ class LeanExecutor(Executor):
         rebuild = ents.wake_guard is not None and \
             ents.wake_guard.handle.pointer in ws.get_ready_entities('guard_condition')
         try:
-            self._dispatch(ents, ws)
+            self._dispatch(ents, ws, events)
         finally:
             if rebuild:
                 self._invalidate()  # an entity was added or removed: new layout next time
 
-    def _dispatch(self, ents, ws):
+    def _dispatch(self, ents, ws, events=True):
         guards_ready = ws.get_ready_entities('guard_condition')
         for gc in ents.guards:
             if gc.handle.pointer in guards_ready and gc.callback is not None:
@@ -225,7 +242,7 @@ class LeanExecutor(Executor):
                     execute = self._take_client(cli)
                     if execute is not None:
                         self._run_task(Task(execute, (), {}, executor=self))
-        for waitable in ents.waitables:
+        for waitable in ents.waitables if events else ():
             if waitable.is_ready(ws):
                 data = waitable.take_data()
                 self._run_task(Task(waitable.execute, (data,), {}, executor=self))

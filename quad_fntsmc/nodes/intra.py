@@ -30,9 +30,12 @@ hands out a const shared pointer: callbacks read it, they do not change it.
 import collections
 import time
 
-from rclpy.qos import QoSCompatibility, QoSProfile, qos_check_compatible
+from rclpy.qos import DurabilityPolicy, QoSCompatibility, QoSProfile, qos_check_compatible
 from rclpy.serialization import deserialize_message, serialize_message
 
+READERS_PERIOD_S = 0.05
+"""A publisher asks DDS for its matched subscribers in other processes at most this often (a
+few microseconds a call); a subscriber that appears gets the stream this much later at most."""
 SLICE_S = 0.005
 """Wall time the hand-overs run for before the executor serves its other entities (a lockstep
 chain never runs dry: each step's wrench brings the next odometry)."""
@@ -65,6 +68,7 @@ class LocalBus:
         self._compatible = {}                # (publisher id, _Local id) -> bool
         self._guard = None
         self._signalled = False
+        self._audiences = {}                 # topic -> [(publisher id, qos, type, Audience)]
         self.handed_over = 0
         """Hand-overs run so far (deliveries to a local callback)."""
 
@@ -86,6 +90,7 @@ class LocalBus:
         local = _Local(subscription, msg_type, callback, qos, raw)
         self._by_topic.setdefault(local.topic, []).append(local)
         self._compatible.clear()
+        self._count_audience(local.topic)
 
     def remove_subscription(self, subscription):
         """Forget ``subscription`` (destroyed); its waiting hand-overs are dropped."""
@@ -98,19 +103,42 @@ class LocalBus:
         self._ready = collections.deque(s for s in self._ready
                                         if s.subscription is not subscription)
         self._compatible.clear()
+        for topic in list(self._audiences):
+            self._count_audience(topic)
 
-    def wrap_publisher(self, publisher, qos):
+    def _count_audience(self, topic):
+        for key, qos, msg_type, audience in self._audiences.get(topic, ()):
+            audience.set_local(sum(self._matches(key, qos, msg_type, local)
+                                   for local in self._by_topic.get(topic, ())))
+
+    def wrap_publisher(self, publisher, qos, audience=None):
         """Make ``publisher.publish`` also hand each message to the process's subscriptions of
-        its topic (looked up at each publish: a subscription may come later)."""
+        its topic (looked up at each publish: a subscription may come later). It goes to DDS
+        only while a subscriber in another process is matched (a volatile sample with no reader
+        is dropped by DDS anyway; a TRANSIENT_LOCAL one is always written, for late joiners; the
+        count is asked every :data:`READERS_PERIOD_S`).
+        ``audience``: the publisher's :class:`~quad_fntsmc.nodes.common.Audience`, whose count
+        then includes the subscriptions of this process."""
         qos = qos if isinstance(qos, QoSProfile) else QoSProfile(depth=int(qos))
         to_dds = publisher.publish
+        readers = publisher.get_subscription_count
+        durable = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         topic = publisher.topic_name
         msg_type = publisher.msg_type
         key = id(publisher)
         by_topic, ready = self._by_topic, self._ready
+        if audience is not None:
+            self._audiences.setdefault(topic, []).append((key, qos, msg_type, audience))
+            self._count_audience(topic)
+
+        outside = [0, 0.0]     # subscribers in other processes, asked again from this time
 
         def publish(msg):
-            to_dds(msg)
+            now = time.monotonic()
+            if now >= outside[1]:
+                outside[0], outside[1] = readers(), now + READERS_PERIOD_S
+            if durable or outside[0]:
+                to_dds(msg)
             locals_ = by_topic.get(topic)
             if locals_:
                 stamp_ns = time.time_ns()
@@ -174,7 +202,10 @@ def composed_class(node_cls, bus):
     class Composed(node_cls):
         def create_publisher(self, msg_type, topic, qos_profile, **kwargs):
             pub = super().create_publisher(msg_type, topic, qos_profile, **kwargs)
-            return bus.wrap_publisher(pub, qos_profile)
+            events = kwargs.get('event_callbacks')
+            audience = getattr(events, 'matched', None)
+            return bus.wrap_publisher(pub, qos_profile, audience if hasattr(
+                audience, 'set_local') else None)
 
         def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
             sub = super().create_subscription(msg_type, topic, callback, qos_profile, **kwargs)

@@ -51,6 +51,8 @@ KIND_PARAMS = {
 ``waypoints.waypoints`` is flat x0, y0, z0, x1, ... [m])."""
 PATH_POINTS = 200
 """Poses of ``~/path``."""
+AHEAD_BLOCK = 64
+"""Lockstep: samples of the trajectory taken at once, one reference period apart (``_ahead``)."""
 WORLD_FRAMES = {C.WORLD_FRAME, 'map'}
 """The frames a ``goal_pose`` or ``waypoints`` may be in (also empty; ``map`` is taken as
 ``odom``, there is no TF lookup); others are dropped."""
@@ -138,6 +140,7 @@ class TrajectoryNode(Node):
         self._declare_trajectory(scenario)
         self.trajectory = self._build(self._config())       # validates the params file
         self.source = None
+        self._block = None      # lockstep: (source, first ns, samples, period ns), _ahead
         self.t0 = None
         self.t_last_ns = None
         self.tick_ns = None          # lockstep: the last /clock stamp [ns]
@@ -354,7 +357,7 @@ class TrajectoryNode(Node):
     def _publish_until(self, horizon_ns):
         """Lockstep: publish the references due up to ``horizon_ns``, each standing a period."""
         while self.next_ns <= horizon_ns:
-            msg = self._publish(self.next_ns, self.period_ns)
+            msg = self._publish(self.next_ns, self.period_ns, self._ahead(self.next_ns))
             if msg is not None:
                 self.sent[self.next_ns] = msg
             self.next_ns += self.period_ns
@@ -408,15 +411,35 @@ class TrajectoryNode(Node):
         r = np.atleast_2d(source.sample(t))
         self.path_pub.publish(C.path_msg(r[:, L.RP], r[:, L.RYAW], t, C.WORLD_FRAME))
 
-    def _publish(self, t_ns, hold_ns):
-        """Publish the sample at ``t_ns`` standing ``hold_ns``; returns the CDR bytes (None:
-        not finite, dropped)."""
+    def _ahead(self, t_ns):
+        """Lockstep: the source's sample at ``t_ns`` from a block of :data:`AHEAD_BLOCK`
+        samples one period apart, sampled at once (one vectorised call costs about what one
+        sample does); a new block from ``t_ns`` when it is not on the block's grid or the
+        source changed. None before the first source."""
+        if self.source is None:
+            return None
+        block = self._block
+        if block is not None and block[0] is self.source and block[3] == self.period_ns:
+            k, off = divmod(t_ns - block[1], self.period_ns)
+            if off == 0 and 0 <= k < len(block[2]):
+                return block[2][k]
+        t = (t_ns + self.period_ns * np.arange(AHEAD_BLOCK, dtype=np.int64)) * 1e-9
+        self._block = (self.source, t_ns, self.source.sample(t), self.period_ns)
+        return self._block[2][0]
+
+    def _publish(self, t_ns, hold_ns, sample=None):
+        """Publish the sample at ``t_ns`` (``sample``: the source's, already taken) standing
+        ``hold_ns``; returns the CDR bytes (None: not finite, dropped)."""
         t = t_ns * 1e-9
         if self.source is None:
             self.t0 = t
             self.trajectory = self._anchored(self._build(self._config(), t0=t))
             self._set_source(self.trajectory)
-        r = self.source.sample(t) if t_ns != self.t_last_ns else self.current
+            sample = None
+        if t_ns == self.t_last_ns:
+            r = self.current
+        else:
+            r = self.source.sample(t) if sample is None else sample
         if not C.finite(r):
             self.dropped += 1
             return None

@@ -27,16 +27,18 @@ class Bus:
         self.bus = intra.LocalBus()
         self.guard = Guard()
         self.sent = []      # what reached "DDS"
+        self.readers = 1    # subscribers in other processes that "DDS" matched
         self.bus.start(SimpleNamespace(create_guard_condition=self._guard))
 
     def _guard(self, callback):
         self.run_slice = callback
         return self.guard
 
-    def publisher(self, topic, msg_type=Float64, qos=10):
+    def publisher(self, topic, msg_type=Float64, qos=10, audience=None):
         pub = SimpleNamespace(topic_name=topic, msg_type=msg_type,
-                              publish=lambda msg: self.sent.append((topic, msg)))
-        return self.bus.wrap_publisher(pub, qos)
+                              publish=lambda msg: self.sent.append((topic, msg)),
+                              get_subscription_count=lambda: self.readers)
+        return self.bus.wrap_publisher(pub, qos, audience)
 
     def subscribe(self, topic, callback, msg_type=Float64, qos=10, raw=False, info=False):
         kind = Subscription.CallbackType
@@ -149,6 +151,31 @@ def test_a_wrong_type_a_destroyed_subscription_and_message_info():
     b.spin()
     assert strings == [] and gone == []
     assert len(infos) == 1 and infos[0]['source_timestamp'] > 0
+
+
+def test_dds_is_written_only_for_other_processes_and_audiences_count_local_readers(monkeypatch):
+    from rclpy.qos import DurabilityPolicy
+    from quad_fntsmc.nodes.common import Audience
+    monkeypatch.setattr(intra, 'READERS_PERIOD_S', 0.0)     # ask DDS at every publish
+    b = Bus()
+    b.readers = 0
+    audience = Audience()
+    volatile = b.publisher('/x', audience=audience)
+    latched = b.publisher('/s', qos=QoSProfile(depth=1,
+                                               durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    assert audience.count == 0
+    sub = b.subscribe('/x', lambda m: None)
+    b.subscribe('/x', lambda m: None, msg_type=String)         # another type: not reached
+    assert audience.count == 1
+    volatile.publish(Float64(data=1.0))
+    latched.publish(Float64(data=2.0))
+    assert [t for t, _m in b.sent] == ['/s']                 # no reader outside: not written
+    b.readers = 1
+    audience(SimpleNamespace(current_count=1))                 # DDS matched one outside
+    volatile.publish(Float64(data=3.0))
+    assert [t for t, _m in b.sent] == ['/s', '/x'] and audience.count == 2
+    b.bus.remove_subscription(sub)
+    assert audience.count == 1
 
 
 def test_composed_arguments():
