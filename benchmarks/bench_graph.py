@@ -14,7 +14,9 @@ Lockstep (``lockstep: true``, 1 kHz physics, the ``helix`` scenario): real-time 
   time / wall time of ``/clock`` with only a ``/clock`` probe, with the loops at the nodes'
   defaults (attitude 500 Hz, position and reference 100 Hz; target >= 3x) and at the scenario's
   rates (500/500 Hz: the position loop on every step's path); and of a full
-  ``quad-fntsmc launch --lockstep`` (scenario rates; its monitor also captures every stream).
+  ``quad-fntsmc launch --lockstep`` (scenario rates; its monitor also captures every stream;
+  target >= 2.5x), and the same with ``--compose``, the nodes in the launcher's process (target
+  >= 6x; issue 11).
 
 Usage: ``python benchmarks/bench_graph.py [--rt-seconds 10] [--lockstep-seconds 20]``.
 The ROS domain defaults to one derived from the pid with LOCALHOST discovery (set
@@ -41,6 +43,10 @@ ATTITUDE_HZ = 500.0
 POSITION_HZ = 100.0
 LATENCY_P99_TARGET_MS = 2.0
 RTF_TARGET = 3.0
+LAUNCH_RTF_TARGET = 2.5
+"""``quad-fntsmc launch --lockstep`` at the scenario's rates, separate processes (issue 11)."""
+COMPOSED_RTF_TARGET = 6.0
+"""The same with ``--compose`` (issue 11)."""
 
 
 def _isolate_domain():
@@ -229,11 +235,12 @@ def bench_lockstep_clock_only(args, position_rate_hz=None):
     return {'rtf': sim / wall if wall > 0 else float('nan'), 'sim_s': sim, 'wall_s': wall}
 
 
-def bench_lockstep_launch(args):
-    """A full ``quad-fntsmc launch --lockstep --json`` (monitor captures every stream)."""
+def bench_lockstep_launch(args, compose=False):
+    """A full ``quad-fntsmc launch --lockstep --json`` (monitor captures every stream);
+    ``compose``: with ``--compose`` (the nodes in the launcher's process)."""
     cmd = [sys.executable, '-m', 'quad_fntsmc.launcher', '--scenario', args.scenario,
            '--controller', args.controller, '--lockstep', '--json', '--quiet',
-           '--duration', str(args.lockstep_sim_seconds)]
+           '--duration', str(args.lockstep_sim_seconds), *(['--compose'] if compose else [])]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
                           env=launcher.child_env())
     if proc.returncode != 0:
@@ -270,7 +277,7 @@ def main(argv=None):
                    help='position loop (and reference) rate of the lockstep /clock-probe run '
                         'held to the target (default: the nodes\' default, 100 Hz)')
     p.add_argument('--skip', action='append', default=[],
-                   choices=['rt', 'clock', 'clock-scenario', 'launch'])
+                   choices=['rt', 'clock', 'clock-scenario', 'launch', 'compose'])
     p.add_argument('--json', action='store_true')
     args = p.parse_args(argv)
     _isolate_domain()
@@ -286,6 +293,9 @@ def main(argv=None):
     if 'launch' not in args.skip:
         _next_domain()
         results['lockstep_launch'] = bench_lockstep_launch(args)
+    if 'compose' not in args.skip:
+        _next_domain()
+        results['lockstep_launch_composed'] = bench_lockstep_launch(args, compose=True)
     if args.json:
         print(json.dumps(results, default=str))
         return 0
@@ -323,8 +333,14 @@ def main(argv=None):
              f'({args.scenario})', f'{ck["rtf"]:.2f}x', '', None)
     ln = results.get('lockstep_launch')
     if ln:
-        _row('lockstep RTF, quad-fntsmc launch', f'{ln["real_time_factor"]:.2f}x', '', None)
-        _row('  launch rmse_position_m', f'{ln["rmse_position_m"]:.4f}', '', None)
+        _row('lockstep RTF, quad-fntsmc launch', f'{ln["real_time_factor"]:.2f}x',
+             f'>= {LAUNCH_RTF_TARGET:g}x', ln['real_time_factor'] >= LAUNCH_RTF_TARGET)
+        _row('  launch rmse_position_m', f'{ln["rmse_position_m"]:.6f}', '', None)
+    ln = results.get('lockstep_launch_composed')
+    if ln:
+        _row('lockstep RTF, launch --compose', f'{ln["real_time_factor"]:.2f}x',
+             f'>= {COMPOSED_RTF_TARGET:g}x', ln['real_time_factor'] >= COMPOSED_RTF_TARGET)
+        _row('  --compose rmse_position_m', f'{ln["rmse_position_m"]:.6f}', '', None)
     return 0
 
 

@@ -137,7 +137,10 @@ class _Writer:
 
 def decode_header_stamp(buf):
     """The ``header.stamp`` [ns] of any message that starts with a std_msgs/Header."""
-    return _Reader(buf).stamp_ns()
+    if len(buf) < 12 or buf[0] != 0 or buf[1] not in (0, 1):
+        return _Reader(buf).stamp_ns()      # raises the reader's CdrError
+    sec, nanosec = _STAMP['<' if buf[1] == 1 else '>'].unpack_from(buf, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 # ----- builtin_interfaces / rosgraph_msgs ------------------------------------------------------
@@ -254,24 +257,64 @@ def encode_float64(value):
 
 
 # ----- trajectory_msgs/MultiDOFJointTrajectory ---------------------------------------------------
-def encode_multidof(stamp_ns, frame_id, joint_names, transforms, velocities, accelerations,
-                    time_from_start_ns=0):
-    """A MultiDOFJointTrajectory with one point; ``transforms`` are 7-tuples (translation,
-    rotation x y z w), ``velocities`` / ``accelerations`` 6-tuples (linear, angular)."""
+# The graph sends every MultiDOFJointTrajectory of a stream with the same frame, joint names and
+# sequence lengths, so its layout is laid out once (a template and the offsets of the values;
+# :data:`LAYOUTS` of them at most) and a message is one copy and a few ``pack_into`` /
+# one ``unpack_from``: several times cheaper than the field-by-field writer and reader, which
+# still do every other message (and raise CdrError for a malformed one).
+LAYOUTS = 32
+"""Layouts kept per direction (a stream of ever new layouts cannot grow the caches)."""
+_ENCODE_LAYOUTS = {}
+_DECODE_LAYOUTS = {}
+_WIDTHS = (7, 6, 6)      # doubles per transform, velocity, acceleration
+
+
+def _encode_layout(frame_id, joint_names, counts):
+    """(template bytes, ((offset, Struct) of each non-empty block), time_from_start offset)."""
     w = _Writer()
-    w.header(stamp_ns, frame_id)
+    w.header(0, frame_id)
     w.u32(len(joint_names))
     for name in joint_names:
         w.string(name)
     w.u32(1)
-    for seq in (transforms, velocities, accelerations):
-        w.u32(len(seq))
-        for item in seq:
-            w.doubles(item)
+    blocks = []
+    for n, width in zip(counts, _WIDTHS):
+        w.u32(n)
+        if n:
+            w._align(8)
+            blocks.append((len(w.out), _doubles('<', n * width)))
+            w.out += bytes(8 * n * width)
+        else:
+            blocks.append(None)
     w._align(4)
-    sec, nanosec = divmod(int(time_from_start_ns), 1_000_000_000)
-    w.out += _STAMP['<'].pack(sec, nanosec)
-    return w.bytes()
+    at = len(w.out)
+    w.out += bytes(8)
+    return bytes(w.out), tuple(blocks), at
+
+
+def encode_multidof(stamp_ns, frame_id, joint_names, transforms, velocities, accelerations,
+                    time_from_start_ns=0):
+    """A MultiDOFJointTrajectory with one point; ``transforms`` are 7-tuples (translation,
+    rotation x y z w), ``velocities`` / ``accelerations`` 6-tuples (linear, angular)."""
+    seqs = (transforms, velocities, accelerations)
+    key = (frame_id, tuple(joint_names), len(transforms), len(velocities), len(accelerations))
+    layout = _ENCODE_LAYOUTS.get(key)
+    if layout is None:
+        if len(_ENCODE_LAYOUTS) >= LAYOUTS:
+            _ENCODE_LAYOUTS.clear()
+        layout = _ENCODE_LAYOUTS[key] = _encode_layout(frame_id, key[1], key[2:])
+    template, blocks, tfs_at = layout
+    buf = bytearray(template)
+    STAMP_LE.pack_into(buf, 4, *divmod(int(stamp_ns), 1_000_000_000))
+    for block, seq, width in zip(blocks, seqs, _WIDTHS):
+        if block is not None:
+            values = [x for item in seq for x in item]
+            if len(values) != len(seq) * width:
+                msg = f'MultiDOFJointTrajectory: items of {width} values expected, got {seq!r}'
+                raise CdrError(msg)
+            block[1].pack_into(buf, block[0], *values)
+    STAMP_LE.pack_into(buf, tfs_at, *divmod(int(time_from_start_ns), 1_000_000_000))
+    return bytes(buf)
 
 
 def decode_multidof(buf):
@@ -280,14 +323,67 @@ def decode_multidof(buf):
     The point is (transforms, velocities, accelerations, time_from_start ns): lists of 7- / 6- /
     6-tuples and an int.
     """
+    layout = _DECODE_LAYOUTS.get(len(buf))
+    if layout is not None and buf[1] == layout[0] and buf[12:layout[1]] == layout[2]:
+        _order, at, _prefix, st, counts, frame, names = layout
+        values = st.unpack_from(buf, at)     # count, its doubles, count, ..., tfs sec, nsec
+        points, k = [], 0
+        for n, width in zip(counts, _WIDTHS):
+            if values[k] != n:
+                break
+            points.append([values[k + 1 + i * width:k + 1 + (i + 1) * width] for i in range(n)])
+            k += 1 + n * width
+        else:
+            sec, nanosec = _STAMP['<' if layout[0] == 1 else '>'].unpack_from(buf, 4)
+            return (sec * 1_000_000_000 + nanosec, frame, list(names),
+                    (*points, values[k] * 1_000_000_000 + values[k + 1]))
+    return _decode_multidof(buf)
+
+
+def _decode_multidof(buf):
+    """Field by field (:func:`decode_multidof`); learns the layout of a one-point message that
+    ends where its point does."""
     r = _Reader(buf)
     stamp, frame = r.header()
     names = [r.string() for _ in range(r.count(5))]
     n_points = r.count(16)
     point = None
     if n_points:
-        transforms = [r.doubles(7) for _ in range(r.count(56))]
-        velocities = [r.doubles(6) for _ in range(r.count(48))]
-        accelerations = [r.doubles(6) for _ in range(r.count(48))]
-        point = (transforms, velocities, accelerations, r.stamp_ns())
+        r._align(4)
+        at = r.pos
+        marks, seqs = [], []
+        for element, width in zip((56, 48, 48), _WIDTHS):
+            r._align(4)
+            count_at = r.pos
+            n = r.count(element)
+            if n:
+                r._align(8)
+            marks.append((count_at, r.pos, n))
+            seqs.append([r.doubles(width) for _ in range(n)])
+        r._align(4)
+        tfs_at = r.pos
+        point = (*seqs, r.stamp_ns())
+        if n_points == 1 and r.pos == len(buf):
+            _learn_multidof(buf, r.order, at, marks, tfs_at, frame, names)
     return stamp, frame, names, point
+
+
+def _learn_multidof(buf, order, at, marks, tfs_at, frame, names):
+    """Keep the layout of ``buf`` for :func:`decode_multidof`: everything before the first
+    count (header, names, point count) as a prefix to compare, the rest as one Struct."""
+    fmt, pos, counts = [order], at, []
+    for count_at, data_at, n in marks:
+        fmt.append('x' * (count_at - pos) + 'I')
+        fmt.append('x' * (data_at - count_at - 4))
+        width = _WIDTHS[len(counts)]
+        fmt.append(f'{n * width}d')
+        pos = data_at + 8 * n * width
+        counts.append(n)
+    fmt.append('x' * (tfs_at - pos) + 'iI')
+    st = struct.Struct(''.join(fmt))
+    if at + st.size != len(buf):
+        return
+    if len(_DECODE_LAYOUTS) >= LAYOUTS:
+        _DECODE_LAYOUTS.clear()
+    _DECODE_LAYOUTS[len(buf)] = (buf[1], at, bytes(buf[12:at]), st, tuple(counts), frame,
+                                 tuple(names))

@@ -14,6 +14,7 @@ import math
 import numpy as np
 from builtin_interfaces.msg import Time
 
+from quad_fntsmc.core import layout as L
 from quad_fntsmc.core.types import AttitudeSetpoint, Reference, State
 from quad_fntsmc.nodes import cdr
 
@@ -65,7 +66,7 @@ def yaw_quaternion(yaw):
 
 def quaternion_yaw(q):
     """ZYX yaw [rad] of quaternion q = (x, y, z, w) (ENU, from +x towards +y)."""
-    x, y, z, w = q
+    x, y, z, w = q.tolist() if type(q) is np.ndarray else q
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
@@ -189,11 +190,10 @@ def _state_from_odometry_cdr(buf):
         qx, qy, qz, qw = qx / norm, qy / norm, qz / norm, qw / norm
     # world velocity = q * v_body * conj(q): v + w t + q_v x t with t = 2 q_v x v
     tx, ty, tz = 2.0 * (qy * bz - qz * by), 2.0 * (qz * bx - qx * bz), 2.0 * (qx * by - qy * bx)
-    return stamp, State(np.array((px, py, pz)),
-                        np.array((bx + qw * tx + qy * tz - qz * ty,
-                                  by + qw * ty + qz * tx - qx * tz,
-                                  bz + qw * tz + qx * ty - qy * tx)),
-                        np.array((qx, qy, qz, qw)), np.array((wx, wy, wz)))
+    return stamp, State.from_array(np.array((px, py, pz, bx + qw * tx + qy * tz - qz * ty,
+                                             by + qw * ty + qz * tx - qx * tz,
+                                             bz + qw * tz + qx * ty - qy * tx,
+                                             qx, qy, qz, qw, wx, wy, wz)))
 
 
 # ----- reference -----------------------------------------------------------------------------
@@ -201,16 +201,15 @@ def reference_cdr(ref, stamp_ns, hold_ns=0):
     """MultiDOFJointTrajectory (one point, joints base_link + jerk_snap) of a core Reference;
     time_from_start = ``hold_ns``, how long after its stamp the sample stands (until the next
     one; 0 = unknown)."""
-    p, v, a, j, s = ref.position, ref.velocity, ref.acceleration, ref.jerk, ref.snap
-    qz, qw = math.sin(0.5 * ref.yaw), math.cos(0.5 * ref.yaw)
+    (px, py, pz, vx, vy, vz, ax, ay, az, jx, jy, jz, sx, sy, sz, yaw, yaw_rate,
+     yaw_acc) = ref.to_array().tolist()[:L.REF_SIZE]
+    qz, qw = math.sin(0.5 * yaw), math.cos(0.5 * yaw)
     return cdr.encode_multidof(
         stamp_ns, WORLD_FRAME, (BODY_FRAME, JERK_SNAP_JOINT),
-        ((float(p[0]), float(p[1]), float(p[2]), 0.0, 0.0, qz, qw),
-         (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)),
-        ((float(v[0]), float(v[1]), float(v[2]), 0.0, 0.0, float(ref.yaw_rate)),
-         (float(j[0]), float(j[1]), float(j[2]), 0.0, 0.0, 0.0)),
-        ((float(a[0]), float(a[1]), float(a[2]), 0.0, 0.0, float(ref.yaw_acc)),
-         (float(s[0]), float(s[1]), float(s[2]), 0.0, 0.0, 0.0)), time_from_start_ns=hold_ns)
+        ((px, py, pz, 0.0, 0.0, qz, qw), (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)),
+        ((vx, vy, vz, 0.0, 0.0, yaw_rate), (jx, jy, jz, 0.0, 0.0, 0.0)),
+        ((ax, ay, az, 0.0, 0.0, yaw_acc), (sx, sy, sz, 0.0, 0.0, 0.0)),
+        time_from_start_ns=hold_ns)
 
 
 def reference_from_cdr(buf):
@@ -241,9 +240,9 @@ def reference_held_from_cdr(buf):
     q = tf[3:]
     if math.sqrt(sum(c * c for c in q)) < 1e-9:
         return stamp, None
-    return stamp, (Reference(np.array(tf[:3]), np.array(vel[:3]), np.array(acc[:3]),
-                             np.array(jerk[:3]), np.array(snap[:3]), quaternion_yaw(q),
-                             vel[5], acc[5]), hold_ns)
+    return stamp, (Reference.from_array(np.array((*tf[:3], *vel[:3], *acc[:3], *jerk[:3],
+                                                  *snap[:3], quaternion_yaw(q), vel[5],
+                                                  acc[5]))), hold_ns)
 
 
 # ----- attitude setpoint -------------------------------------------------------------------
@@ -252,12 +251,13 @@ def setpoint_cdr(sp, stamp_ns, hold_ns=0):
     velocities[0].angular = body rate, accelerations[0].angular = body acceleration,
     time_from_start = ``hold_ns``, how long after its stamp the setpoint stands (lockstep: until
     the position loop's next period; 0 = one step)."""
-    q, r, a = sp.quaternion, sp.body_rate, sp.body_accel
+    qx, qy, qz, qw = sp.quaternion.tolist()
+    rx, ry, rz = sp.body_rate.tolist()
+    ax, ay, az = sp.body_accel.tolist()
     return cdr.encode_multidof(
         stamp_ns, WORLD_FRAME, (BODY_FRAME,),
-        ((0.0, 0.0, float(sp.thrust), float(q[0]), float(q[1]), float(q[2]), float(q[3])),),
-        ((0.0, 0.0, 0.0, float(r[0]), float(r[1]), float(r[2])),),
-        ((0.0, 0.0, 0.0, float(a[0]), float(a[1]), float(a[2])),), time_from_start_ns=hold_ns)
+        ((0.0, 0.0, float(sp.thrust), qx, qy, qz, qw),), ((0.0, 0.0, 0.0, rx, ry, rz),),
+        ((0.0, 0.0, 0.0, ax, ay, az),), time_from_start_ns=hold_ns)
 
 
 def setpoint_from_cdr(buf):

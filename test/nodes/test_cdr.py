@@ -51,6 +51,43 @@ def test_multidof_both_ways(n_names, n_tf, n_vel, n_acc):
     assert point == (tfs, vels, accs, 2_000_000_001)
 
 
+@pytest.mark.parametrize('n_names,n_tf,n_vel,n_acc', [(2, 2, 2, 1), (1, 1, 0, 0), (0, 3, 3, 3),
+                                                     (2, 1, 1, 1)])
+def test_multidof_layouts_laid_out_once_decode_and_encode_as_field_by_field(
+        n_names, n_tf, n_vel, n_acc, monkeypatch):
+    """The cached-layout fast paths: every message of a known layout (rclpy's serializer and
+    ours; other values, stamps and frames of the same length) decodes exactly as the
+    field-by-field reader; a message of another layout of the same length falls back to it."""
+    rng = np.random.default_rng(7 + n_tf)
+    cdr._DECODE_LAYOUTS.clear()
+    names = [f'j{i}' * (i + 2) for i in range(n_names)]
+    for k in range(4):
+        tfs = [tuple(rng.normal(size=7)) for _ in range(n_tf)]
+        vels = [tuple(rng.normal(size=6)) for _ in range(n_vel)]
+        accs = [tuple(rng.normal(size=6)) for _ in range(n_acc)]
+        frame = ('odom', 'map_')[k % 2]
+        ours = cdr.encode_multidof(k * 1_000_000_007, frame, names, tfs, vels, accs,
+                                   time_from_start_ns=k * 3)
+        msg = deserialize_message(ours, MultiDOFJointTrajectory)
+        # rclpy's own bytes leave their padding unspecified: a layout of ours does not match
+        # them byte for byte, they go field by field (and teach their layout)
+        for payload in (ours, ours, serialize_message(msg)):
+            fast, slow = cdr.decode_multidof(payload), cdr._decode_multidof(payload)
+            assert fast == slow == (k * 1_000_000_007, frame, names, (tfs, vels, accs, k * 3))
+    assert len(cdr._DECODE_LAYOUTS) == 1
+    slow = cdr._decode_multidof(ours)                          # learns ours again
+    monkeypatch.setattr(cdr, '_decode_multidof', lambda b: pytest.fail('not the fast path'))
+    assert cdr.decode_multidof(ours) == slow
+    monkeypatch.undo()
+    # the same length, another layout: the counts differ, field by field decides
+    if n_vel and n_acc == 1 and n_vel == 1:
+        other = cdr.encode_multidof(1, 'odom', names, tfs, [], [accs[0], accs[0]])
+        if len(other) == len(ours):
+            assert cdr.decode_multidof(other)[3][1:3] == ([], [accs[0], accs[0]])
+    with pytest.raises(cdr.CdrError):
+        cdr.encode_multidof(0, 'odom', names, [(0.0,) * 6] * max(n_tf, 1), [], [])
+
+
 def test_clock_and_empty_trajectory():
     msg = deserialize_message(cdr.encode_clock(3_000_000_007), Clock)
     assert (msg.clock.sec, msg.clock.nanosec) == (3, 7)
