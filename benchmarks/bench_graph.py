@@ -17,6 +17,9 @@ Lockstep (``lockstep: true``, 1 kHz physics, the ``helix`` scenario): real-time 
   ``quad-fntsmc launch --lockstep`` (scenario rates; its monitor also captures every stream;
   target >= 2.5x), and the same with ``--compose``, the nodes in the launcher's process (target
   >= 6x; issue 11).
+``--compose`` in real time (params file rates): the attitude loop's rate (500 Hz +-1 %) and the
+  odometry-to-wrench latency p99 (<= 0.5 ms), publish to publish, as the launcher's in-process
+  monitor times them.
 
 Usage: ``python benchmarks/bench_graph.py [--rt-seconds 10] [--lockstep-seconds 20]``.
 The ROS domain defaults to one derived from the pid with LOCALHOST discovery (set
@@ -47,6 +50,8 @@ LAUNCH_RTF_TARGET = 2.5
 """``quad-fntsmc launch --lockstep`` at the scenario's rates, separate processes (issue 11)."""
 COMPOSED_RTF_TARGET = 6.0
 """The same with ``--compose`` (issue 11)."""
+COMPOSED_P99_TARGET_MS = 0.5
+"""``--compose`` in real time: odometry-to-wrench p99, publish to publish (issue 11)."""
 
 
 def _isolate_domain():
@@ -249,10 +254,27 @@ def bench_lockstep_launch(args, compose=False):
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def bench_composed_real_time(args):
+    """``quad-fntsmc launch --compose --json`` in real time at the params file's rates (500/100
+    Hz): the attitude loop's rate and odometry-to-wrench latency as its in-process monitor
+    times them (publish to publish, ``command_timing`` of the result)."""
+    cmd = [sys.executable, '-m', 'quad_fntsmc.launcher', '--compose', '--json', '--quiet',
+           '--controller', args.controller,
+           '--duration', str(args.rt_seconds + args.settle_seconds)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
+                          env=launcher.child_env())
+    if proc.returncode != 0:
+        msg = f'launch --compose failed ({proc.returncode}):\n{proc.stderr[-3000:]}'
+        raise RuntimeError(msg)
+    return json.loads(proc.stdout.strip().splitlines()[-1])['command_timing']
+
+
 def _config(args, lockstep, scenario):
-    ns = argparse.Namespace(params=args.params, namespace='/', scenario=scenario,
-                            controller=args.controller, duration=1e6, lockstep=lockstep)
-    return launcher.resolve_config(ns)
+    argv = ['--controller', args.controller, '--duration', '1e6']
+    argv += ['--params', args.params] if args.params else []
+    argv += ['--scenario', scenario] if scenario else []
+    argv += ['--lockstep'] if lockstep else []
+    return launcher.resolve_config(launcher.build_parser().parse_args(argv))
 
 
 def _row(name, value, target, ok):
@@ -277,7 +299,8 @@ def main(argv=None):
                    help='position loop (and reference) rate of the lockstep /clock-probe run '
                         'held to the target (default: the nodes\' default, 100 Hz)')
     p.add_argument('--skip', action='append', default=[],
-                   choices=['rt', 'clock', 'clock-scenario', 'launch', 'compose'])
+                   choices=['rt', 'clock', 'clock-scenario', 'launch', 'compose',
+                            'rt-compose'])
     p.add_argument('--json', action='store_true')
     args = p.parse_args(argv)
     _isolate_domain()
@@ -296,6 +319,9 @@ def main(argv=None):
     if 'compose' not in args.skip:
         _next_domain()
         results['lockstep_launch_composed'] = bench_lockstep_launch(args, compose=True)
+    if 'rt-compose' not in args.skip:
+        _next_domain()
+        results['real_time_composed'] = bench_composed_real_time(args)
     if args.json:
         print(json.dumps(results, default=str))
         return 0
@@ -336,6 +362,13 @@ def main(argv=None):
         _row('lockstep RTF, quad-fntsmc launch', f'{ln["real_time_factor"]:.2f}x',
              f'>= {LAUNCH_RTF_TARGET:g}x', ln['real_time_factor'] >= LAUNCH_RTF_TARGET)
         _row('  launch rmse_position_m', f'{ln["rmse_position_m"]:.6f}', '', None)
+    ct = results.get('real_time_composed')
+    if ct:
+        _row('--compose real time: attitude loop [Hz]', f'{ct["rate_hz"]:.2f}',
+             f'{ATTITUDE_HZ:g} +-1%', abs(ct['rate_hz'] - ATTITUDE_HZ) <= 0.01 * ATTITUDE_HZ)
+        _row('--compose odom -> wrench p50 [ms]', f'{ct["p50_ms"]:.3f}', '', None)
+        _row('--compose odom -> wrench p99 [ms]', f'{ct["p99_ms"]:.3f}',
+             f'<= {COMPOSED_P99_TARGET_MS:g}', ct['p99_ms'] <= COMPOSED_P99_TARGET_MS)
     ln = results.get('lockstep_launch_composed')
     if ln:
         _row('lockstep RTF, launch --compose', f'{ln["real_time_factor"]:.2f}x',

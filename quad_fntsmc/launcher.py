@@ -23,6 +23,7 @@ import argparse
 import collections
 import contextlib
 import datetime
+import functools
 import json
 import math
 import os
@@ -573,11 +574,14 @@ class Monitor:
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
         self.subs = {}
+        # composed: a message's time is when it was published (the hand-over's message info,
+        # moved to the monotonic clock), not when its turn in the queue came; else its arrival
+        self._wall_offset_ns = time.time_ns() - time.monotonic_ns()
         for key, stream in self.capture.streams.items():
+            callback = (functools.partial(self._handed_over, key) if self.bus is not None else
+                        lambda data, k=key: self.capture.add(k, data, time.monotonic_ns()))
             self.subs[key] = (self.node.create_subscription(
-                recording.message_class(stream.msgtype), stream.topic,
-                lambda data, k=key: self.capture.add(k, data, time.monotonic_ns()), qos,
-                raw=True))
+                recording.message_class(stream.msgtype), stream.topic, callback, qos, raw=True))
         self.executor = self._make_executor()
         self.executor.add_node(self.node)
         if self.bus is not None:
@@ -586,6 +590,9 @@ class Monitor:
         """--compose: the :class:`InProcessGraph` spun on this executor."""
         self.bag = None
         """A :class:`~quad_fntsmc.recording.BagStream` flushed while spinning (``--record``)."""
+
+    def _handed_over(self, key, data, info):
+        self.capture.add(key, data, info['source_timestamp'] - self._wall_offset_ns)
 
     def _make_executor(self):
         # the nodes' executor (rclpy's experimental EventsExecutor was seen spinning at 100 %
@@ -941,6 +948,9 @@ def _run(cfg, args, overrides_file):
         _log(f'warning: {text}')
     result['warnings'] = warnings
     result['messages'] = capture.counts()
+    result['command_timing'] = capture.command_timing(
+        'wrench' if cfg.level == 'wrench' else 'rates' if cfg.level == 'rates' else
+        'attitude_setpoint')
     result['undecodable'] = dict(capture.undecodable)
     result['nodes'] = [{'name': c.name, 'pid': c.pid, 'exit_code': exit_codes.get(c.name)}
                        for c in children]

@@ -156,6 +156,25 @@ class Capture:
         """Messages received per stream key."""
         return {k: len(v) for k, v in self.messages.items()}
 
+    def command_timing(self, command='wrench'):
+        """What the capture saw of the loop that answers the plant: ``{'rate_hz', 'p50_ms',
+        'p99_ms', 'max_ms', 'samples'}`` or None (no answered step). The latency of a command
+        is its time minus the time of the ``truth`` message it answers (the plant publishes both
+        at once; the attitude loop stamps its command with the odometry it used); the rate is
+        the commands' rate. A message's time is the ``wall_ns`` it was added with: its publish
+        time for ``--compose`` (the launcher's monitor is handed it in-process), its arrival in
+        the monitor after a DDS hop otherwise."""
+        truth = {stamp: wall for stamp, wall, _d in self.messages.get(self.time_keys[1], ())}
+        arrivals = [(wall, truth.get(stamp)) for stamp, wall, _d in self.messages.get(command, ())]
+        lat = np.array([w - t for w, t in arrivals if t is not None and w >= t]) * 1e-6
+        if lat.size < 2:
+            return None
+        walls = [w for w, _t in arrivals]
+        span_s = (walls[-1] - walls[0]) * 1e-9
+        return {'rate_hz': (len(walls) - 1) / span_s if span_s > 0 else None,
+                'p50_ms': float(np.percentile(lat, 50)), 'p99_ms': float(np.percentile(lat, 99)),
+                'max_ms': float(lat.max()), 'samples': int(lat.size)}
+
 
 # ---------------------------------------------------------------------------------------------
 def typestore():

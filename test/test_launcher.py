@@ -529,7 +529,7 @@ def test_composed_failures_are_reported_and_ctrl_c_stops_it(ros_env, tmp_path):
     assert refused.returncode == launcher.EXIT_USAGE and '--compose' in refused.stderr
 
     run = LauncherProcess(['--scenario', 'hover', '--compose', '--duration', '600', '--quiet',
-                           *FAST_FAIL], ros_env, tmp_path)
+                           '--json', *FAST_FAIL], ros_env, tmp_path)
     try:
         assert run.wait_for('graph running', timeout=60), run.stderr()
         time.sleep(1.0)
@@ -542,7 +542,12 @@ def test_composed_failures_are_reported_and_ctrl_c_stops_it(ros_env, tmp_path):
             run.proc.kill()
     assert run.proc.returncode == launcher.EXIT_INTERRUPTED, run.stderr()
     assert took < 2.0, took
-    assert 'rmse_position_m' in out and 'did not stop cleanly' not in run.stderr()
+    assert 'did not stop cleanly' not in run.stderr()
+    result = json.loads(out.strip().splitlines()[-1])
+    assert result['error'] == 'interrupted' and 'rmse_position_m' in result
+    # the attitude loop answered every odometry at the plant's 500 Hz, in the same process
+    timing = result['command_timing']
+    assert abs(timing['rate_hz'] - 500.0) < 25.0 and timing['p50_ms'] < 2.0, timing
 
 
 @needs_nodes

@@ -116,14 +116,38 @@ class LeanExecutor(Executor):
         self._entities = None
         self._pending = []      # coroutine Tasks not yet done
         self._events_due = 0.0  # time.monotonic() from which the event handlers are waited on
+        self._changed = 0       # wake() calls: an entity was created or destroyed (and others)
+        self._listed_at = 0     # _changed when the entity list was built
+        self._alive_at = -1     # _changed when _alive_ids was taken
+        self._alive_ids = set()
 
     # ----- entity bookkeeping ---------------------------------------------------------------
     def _current(self):
         # rebuilt after the executor's guard fired: rclpy triggers it on add_node / remove_node
         # and whenever a node creates or destroys an entity (Node._wake_executor)
         if self._entities is None:
+            self._listed_at = self._changed
             self._entities = _Entities(self, self.get_nodes())
         return self._entities
+
+    def wake(self):
+        """rclpy's wake-up (a node calls it when it creates or destroys an entity), counted."""
+        self._changed += 1
+        super().wake()
+
+    def _alive(self, entity):
+        """False for a timer or subscription destroyed after this pass's entity list was built:
+        the list holds its handle (in use, so not yet freed) until it is rebuilt after the next
+        pass, and a timer due again meanwhile fired once more (so could a one-shot timer like
+        the plant's configure timer, which would start a second control timer: sim time at
+        twice the wall clock; a composed real-time run once stalled at half its duration)."""
+        if self._changed == self._listed_at:
+            return True
+        if self._alive_at != self._changed:
+            self._alive_at = self._changed
+            self._alive_ids = {id(e) for node in self.get_nodes()
+                               for e in (*node.timers, *node.subscriptions)}
+        return id(entity) in self._alive_ids
 
     def _invalidate(self):
         if self._entities is not None:
@@ -215,13 +239,14 @@ class LeanExecutor(Executor):
         timers_ready = ws.get_ready_entities('timer')
         if timers_ready:
             for handle, tmr in ents.timer_handles:
-                if handle.pointer in timers_ready and handle.is_timer_ready():
+                if handle.pointer in timers_ready and self._alive(tmr) and \
+                        handle.is_timer_ready():
                     handle.call_timer()
                     self._call(tmr.callback)
         subs_ready = ws.get_ready_entities('subscription')
         if subs_ready:
             for handle, sub in ents.sub_handles:
-                if handle.pointer in subs_ready:
+                if handle.pointer in subs_ready and self._alive(sub):
                     info = handle.take_message(sub.msg_type, sub.raw)
                     if info is not None:
                         if sub._callback_type is sub.CallbackType.MessageOnly:
