@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from quad_fntsmc.errors import ConfigError
+from quad_fntsmc.nodes import cdr     # struct only: no rclpy
 
 _STAMP = struct.Struct('<iI')
 _STAMP_BE = struct.Struct('>iI')
@@ -403,17 +404,26 @@ def _decode(capture, key, fields):
     store = typestore()
     stream = capture.streams.get(key)
     msgs = capture.messages.get(key, []) if stream is not None else []
+    fast = _FAST.get(stream.msgtype) if stream is not None else None
     stamps = []
     out = {name: [] for name in fields}
     for stamp, _wall, data in msgs:
-        try:
-            msg = store.deserialize_cdr(data, stream.msgtype)
-            values = {name: fn(msg) for name, fn in fields.items()}
-            for name, v in values.items():
-                np.asarray(v, dtype=float)          # a field that is not numbers: skipped too
-        except Exception:  # noqa: BLE001 - any decoding failure of network input is a skip
-            capture.undecodable[key] = capture.undecodable.get(key, 0) + 1
-            continue
+        values = None
+        if fast is not None:
+            try:
+                got = fast(data)
+                values = {name: got[name] for name in fields}
+            except (ValueError, IndexError, KeyError, TypeError, struct.error):
+                values = None           # rosbags decides (and counts it if it fails too)
+        if values is None:
+            try:
+                msg = store.deserialize_cdr(data, stream.msgtype)
+                values = {name: fn(msg) for name, fn in fields.items()}
+                for name, v in values.items():
+                    np.asarray(v, dtype=float)      # a field that is not numbers: skipped too
+            except Exception:  # noqa: BLE001 - any decoding failure of network input is a skip
+                capture.undecodable[key] = capture.undecodable.get(key, 0) + 1
+                continue
         stamps.append(stamp * 1e-9)
         for name, v in values.items():
             out[name].append(v)
@@ -422,6 +432,42 @@ def _decode(capture, key, fields):
     arrays = {name: np.asarray(vals, dtype=float)[order] if vals else None
               for name, vals in out.items()}
     return t[order], arrays
+
+
+def _fast_odometry(data):
+    pose = cdr.decode_odometry(data)[3]
+    return {'position': pose[:3], 'quaternion': pose[3:]}
+
+
+def _fast_trajectory(data):
+    _stamp, _frame, names, (tfs, vels, accs, hold_ns) = cdr.decode_multidof(data)
+
+    def joint(name, vectors):
+        i = names.index(name) if name in names else len(vectors)
+        return vectors[i][:3] if i < len(vectors) else (0.0, 0.0, 0.0)
+    sec, nanosec = divmod(hold_ns, 1_000_000_000)
+    return {'position': tfs[0][:3], 'velocity': joint(names[0], vels),
+            'acceleration': joint(names[0], accs), 'jerk': joint(JERK_SNAP_JOINT, vels),
+            'snap': joint(JERK_SNAP_JOINT, accs), 'hold': sec + nanosec * 1e-9,
+            'quaternion_d': tfs[0][3:], 'thrust': tfs[0][2]}
+
+
+def _fast_wrench(data):
+    w = cdr.decode_wrench_stamped(data)[2]
+    return {'thrust': w[2], 'torque': w[3:]}
+
+
+def _fast_vector3(data):
+    return {'v': cdr.decode_vector3_stamped(data)[2]}
+
+
+_FAST = {'nav_msgs/msg/Odometry': _fast_odometry,
+         'trajectory_msgs/msg/MultiDOFJointTrajectory': _fast_trajectory,
+         'geometry_msgs/msg/WrenchStamped': _fast_wrench,
+         'geometry_msgs/msg/Vector3Stamped': _fast_vector3}
+"""The figures' fields straight from the CDR bytes (``nodes.cdr``, tens of times cheaper than a
+rosbags message per sample; the same values, read with the field paths of :func:`build_log`).
+A payload they cannot read goes to rosbags, which decides."""
 
 
 def _v3(v):

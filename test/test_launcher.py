@@ -227,6 +227,44 @@ def test_figures_from_a_capture_match_the_definitions():
     assert short['t'].size == 500
 
 
+def test_figures_read_from_the_bytes_are_rosbags_figures(monkeypatch):
+    """build_log reads the figures' fields from the CDR bytes (recording._FAST); with rosbags
+    alone (the fast readers off) every array is the same, for rosbags' bytes and for ours (a
+    reference with jerk, snap and hold, estimates), and so is what it counts as undecodable."""
+    from quad_fntsmc.nodes import cdr
+    rng = np.random.default_rng(3)
+    ours = recording.Capture(recording.streams(record=True))
+    for k in range(400):
+        ns = k * 2_000_000
+        r = rng.normal(size=18)
+        ours.add('ground_truth', cdr.encode_odometry(ns, 'odom', 'base_link', (*r[:3], 0.0, 0.0,
+                 math.sin(r[3]), math.cos(r[3])), (0.0,) * 36, tuple(r[4:10]), (0.0,) * 36), k)
+        ours.add('reference', cdr.encode_multidof(
+            ns, 'odom', ['base_link', 'jerk_snap'], [(*r[:3], 0, 0, 0, 1.0), (0.0,) * 6 + (1.0,)],
+            [(*r[3:6], 0, 0, r[15]), (*r[9:12], 0, 0, 0)], [(*r[6:9], 0, 0, r[16]),
+                                                              (*r[12:15], 0, 0, 0)],
+            time_from_start_ns=1_999_999 + k), k)
+        ours.add('attitude_setpoint', cdr.encode_multidof(
+            ns, 'odom', ['base_link'], [(0, 0, 14.7 + r[0], 0, 0, math.sin(r[1]), math.cos(r[1]))],
+            [(0.0,) * 6], [(0.0,) * 6]), k)
+        ours.add('wrench', cdr.encode_wrench_stamped(ns, 'base_link', (0, 0, 14.0 + r[2]),
+                                                     tuple(r[3:6])), k)
+        ours.add('fhat_position', cdr.encode_vector3_stamped(ns, 'odom', tuple(r[6:9])), k)
+        ours.add('fhat_attitude', cdr.encode_vector3_stamped(ns, 'base_link', tuple(r[9:12])), k)
+    ours.add('reference', b'\x00\x01\x00\x00' + bytes(30), 400)      # undecodable both ways
+    for cap in (ours, _synthetic_capture(n=400)):
+        fast = recording.build_log(cap, duration_s=0.8)
+        fast_bad = dict(cap.undecodable)
+        cap.undecodable.clear()
+        with monkeypatch.context() as m:
+            m.setattr(recording, '_FAST', {})
+            slow = recording.build_log(cap, duration_s=0.8)
+        assert fast.keys() == slow.keys() and dict(cap.undecodable) == fast_bad
+        for key in fast:
+            assert np.array_equal(fast[key], slow[key], equal_nan=True), key
+    assert fast_bad == {} and ours.undecodable == {'reference': 1}
+
+
 def test_undecodable_messages_are_counted_and_skipped_not_fatal():
     """Issue 10: one undecodable payload on `reference` ended the launch with a rosbags
     SerdeError. Truncated, bit-flipped and random payloads on every decoded stream are now

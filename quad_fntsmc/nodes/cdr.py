@@ -22,6 +22,11 @@ import struct
 
 _LE = b'\x00\x01\x00\x00'
 """Encapsulation header written here: CDR, little endian."""
+LAYOUTS = 32
+"""Message layouts kept per cache (a stream of ever new layouts cannot grow the caches): the
+graph sends every message of a stream with the same frames, names and lengths, so a layout is
+laid out once, as a template to write into and a Struct to read with (field by field
+otherwise, and for any payload whose bytes outside its values differ)."""
 
 
 class CdrError(ValueError):
@@ -226,27 +231,69 @@ def decode_odometry(buf):
 
 
 # ----- geometry_msgs ---------------------------------------------------------------------------
+# ----- a Header and n doubles: WrenchStamped, Vector3Stamped ------------------------------------
+_STAMPED_ENCODE = {}    # (frame_id, n) -> (template, offset of the doubles, Struct)
+_STAMPED_DECODE = {}    # (length, n) -> (order byte, offset, bytes 12..offset, frame, Struct)
+
+
+def _encode_stamped(stamp_ns, frame_id, values):
+    """A std_msgs/Header then ``values`` (doubles), into a template per frame id and count."""
+    key = (frame_id, len(values))
+    layout = _STAMPED_ENCODE.get(key)
+    if layout is None:
+        w = _Writer()
+        w.header(0, frame_id)
+        w._align(8)
+        at = len(w.out)
+        w.out += bytes(8 * len(values))
+        if len(_STAMPED_ENCODE) >= LAYOUTS:
+            _STAMPED_ENCODE.clear()
+        layout = _STAMPED_ENCODE[key] = (bytes(w.out), at, _doubles('<', len(values)))
+    template, at, st = layout
+    buf = bytearray(template)
+    STAMP_LE.pack_into(buf, 4, *divmod(int(stamp_ns), 1_000_000_000))
+    st.pack_into(buf, at, *values)
+    return bytes(buf)
+
+
+def _decode_stamped(buf, n):
+    """(stamp ns, frame_id, n doubles) of a Header then n doubles: one ``unpack_from`` for a
+    payload whose bytes before the doubles are those of the last one of its length."""
+    layout = _STAMPED_DECODE.get((len(buf), n))
+    if layout is not None and buf[1] == layout[0] and buf[12:layout[1]] == layout[2]:
+        sec, nanosec = _STAMP['<' if layout[0] == 1 else '>'].unpack_from(buf, 4)
+        return sec * 1_000_000_000 + nanosec, layout[3], layout[4].unpack_from(buf, layout[1])
+    r = _Reader(buf)
+    stamp, frame = r.header()
+    r._align(8)
+    at = r.pos
+    values = r.doubles(n)
+    if r.pos == len(buf):
+        if len(_STAMPED_DECODE) >= LAYOUTS:
+            _STAMPED_DECODE.clear()
+        _STAMPED_DECODE[(len(buf), n)] = (buf[1], at, bytes(buf[12:at]), frame,
+                                          _doubles(r.order, n))
+    return stamp, frame, values
+
+
 def encode_wrench_stamped(stamp_ns, frame_id, force, torque):
     """geometry_msgs/WrenchStamped."""
-    w = _Writer()
-    w.header(stamp_ns, frame_id)
-    w.doubles((*force, *torque))
-    return w.bytes()
+    return _encode_stamped(stamp_ns, frame_id, (*force, *torque))
 
 
 def decode_wrench_stamped(buf):
     """geometry_msgs/WrenchStamped -> (stamp ns, frame_id, (fx, fy, fz, tx, ty, tz))."""
-    r = _Reader(buf)
-    stamp, frame = r.header()
-    return stamp, frame, r.doubles(6)
+    return _decode_stamped(buf, 6)
 
 
 def encode_vector3_stamped(stamp_ns, frame_id, vector):
     """geometry_msgs/Vector3Stamped."""
-    w = _Writer()
-    w.header(stamp_ns, frame_id)
-    w.doubles(tuple(vector))
-    return w.bytes()
+    return _encode_stamped(stamp_ns, frame_id, tuple(vector))
+
+
+def decode_vector3_stamped(buf):
+    """geometry_msgs/Vector3Stamped -> (stamp ns, frame_id, (x, y, z))."""
+    return _decode_stamped(buf, 3)
 
 
 def encode_float64(value):
@@ -262,8 +309,6 @@ def encode_float64(value):
 # :data:`LAYOUTS` of them at most) and a message is one copy and a few ``pack_into`` /
 # one ``unpack_from``: several times cheaper than the field-by-field writer and reader, which
 # still do every other message (and raise CdrError for a malformed one).
-LAYOUTS = 32
-"""Layouts kept per direction (a stream of ever new layouts cannot grow the caches)."""
 _ENCODE_LAYOUTS = {}
 _DECODE_LAYOUTS = {}
 _WIDTHS = (7, 6, 6)      # doubles per transform, velocity, acceleration

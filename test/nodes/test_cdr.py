@@ -88,6 +88,28 @@ def test_multidof_layouts_laid_out_once_decode_and_encode_as_field_by_field(
         cdr.encode_multidof(0, 'odom', names, [(0.0,) * 6] * max(n_tf, 1), [], [])
 
 
+def test_stamped_doubles_layouts(monkeypatch):
+    """WrenchStamped / Vector3Stamped through their cached layouts: rclpy reads ours, and a
+    second payload of a known layout decodes without the field-by-field reader, to the same."""
+    from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+    cdr._STAMPED_DECODE.clear()
+    for k, frame in enumerate(('base_link', 'odom', 'base_link')):
+        raw = cdr.encode_wrench_stamped(k * 10 ** 9 + 5, frame, (1.0, 2.0, k + 0.5),
+                                        (-1.0, 0.25, 3.0))
+        msg = deserialize_message(raw, WrenchStamped)
+        assert (msg.header.frame_id, msg.wrench.force.z, msg.wrench.torque.x) == (
+            frame, k + 0.5, -1.0)
+        want = (k * 10 ** 9 + 5, frame, (1.0, 2.0, k + 0.5, -1.0, 0.25, 3.0))
+        assert cdr.decode_wrench_stamped(raw) == want
+        assert cdr.decode_wrench_stamped(serialize_message(msg)) == want
+    with monkeypatch.context() as m:
+        m.setattr(cdr, '_Reader', lambda b: pytest.fail('not the fast path'))
+        assert cdr.decode_wrench_stamped(raw) == want
+    v = deserialize_message(cdr.encode_vector3_stamped(7, 'odom', (1.0, -2.0, 3.5)),
+                            Vector3Stamped)
+    assert (v.header.stamp.nanosec, v.header.frame_id, v.vector.y) == (7, 'odom', -2.0)
+
+
 def test_clock_and_empty_trajectory():
     msg = deserialize_message(cdr.encode_clock(3_000_000_007), Clock)
     assert (msg.clock.sec, msg.clock.nanosec) == (3, 7)
