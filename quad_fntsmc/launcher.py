@@ -1020,7 +1020,11 @@ def main(argv=None):
         print(f'quad-fntsmc launch: error: {exc}', file=sys.stderr)
         return EXIT_USAGE
     with _stdout_to_stderr(args.json):  # C-level logs (Fast DDS writes to fd 1) stay off it
-        code, result = run(cfg, args)
+        try:
+            code, result = run(cfg, args)
+        except ConfigError as exc:      # found at start-up (e.g. --compose with a profiles file)
+            print(f'quad-fntsmc launch: error: {exc}', file=sys.stderr)
+            return EXIT_USAGE
     if args.json:
         print(json.dumps(_finite_or_none(result), allow_nan=False), flush=True)
     else:

@@ -100,11 +100,17 @@ class LocalBus:
                 self._by_topic[topic] = kept
             else:
                 del self._by_topic[topic]
-        self._ready = collections.deque(s for s in self._ready
-                                        if s.subscription is not subscription)
+        kept = [s for s in self._ready if s.subscription is not subscription]
+        self._ready.clear()         # in place: the publishers hold this deque
+        self._ready.extend(kept)
         self._compatible.clear()
         for topic in list(self._audiences):
             self._count_audience(topic)
+
+    def remove_publisher(self, publisher):
+        """Forget the Audience of ``publisher`` (destroyed)."""
+        for topic, entries in list(self._audiences.items()):
+            self._audiences[topic] = [e for e in entries if e[0] != id(publisher)]
 
     def _count_audience(self, topic):
         for key, qos, msg_type, audience in self._audiences.get(topic, ()):
@@ -215,6 +221,10 @@ def composed_class(node_cls, bus):
         def destroy_subscription(self, subscription):
             bus.remove_subscription(subscription)
             return super().destroy_subscription(subscription)
+
+        def destroy_publisher(self, publisher):
+            bus.remove_publisher(publisher)
+            return super().destroy_publisher(publisher)
 
     Composed.__name__ = Composed.__qualname__ = node_cls.__name__
     Composed.__doc__ = node_cls.__doc__

@@ -151,6 +151,9 @@ def test_a_wrong_type_a_destroyed_subscription_and_message_info():
     b.spin()
     assert strings == [] and gone == []
     assert len(infos) == 1 and infos[0]['source_timestamp'] > 0
+    pub.publish(Float64(data=2.0))              # the others still get what comes after
+    b.spin()
+    assert len(infos) == 2 and gone == []
 
 
 def test_dds_is_written_only_for_other_processes_and_audiences_count_local_readers(monkeypatch):
