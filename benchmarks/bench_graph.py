@@ -240,33 +240,32 @@ def bench_lockstep_clock_only(args, position_rate_hz=None):
     return {'rtf': sim / wall if wall > 0 else float('nan'), 'sim_s': sim, 'wall_s': wall}
 
 
-def bench_lockstep_launch(args, compose=False):
-    """A full ``quad-fntsmc launch --lockstep --json`` (monitor captures every stream);
-    ``compose``: with ``--compose`` (the nodes in the launcher's process)."""
-    cmd = [sys.executable, '-m', 'quad_fntsmc.launcher', '--scenario', args.scenario,
-           '--controller', args.controller, '--lockstep', '--json', '--quiet',
-           '--duration', str(args.lockstep_sim_seconds), *(['--compose'] if compose else [])]
+def _launch_json(argv):
+    """The JSON result of ``quad-fntsmc launch --json --quiet ARGV`` (RuntimeError with its
+    stderr when it fails)."""
+    cmd = [sys.executable, '-m', 'quad_fntsmc.launcher', '--json', '--quiet', *argv]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
                           env=launcher.child_env())
     if proc.returncode != 0:
-        msg = f'launch failed ({proc.returncode}):\n{proc.stderr[-3000:]}'
+        msg = f'launch {" ".join(argv)} failed ({proc.returncode}):\n{proc.stderr[-3000:]}'
         raise RuntimeError(msg)
     return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def bench_lockstep_launch(args, compose=False):
+    """A full ``quad-fntsmc launch --lockstep --json`` (monitor captures every stream);
+    ``compose``: with ``--compose`` (the nodes in the launcher's process)."""
+    return _launch_json(['--scenario', args.scenario, '--controller', args.controller,
+                         '--lockstep', '--duration', str(args.lockstep_sim_seconds),
+                         *(['--compose'] if compose else [])])
 
 
 def bench_composed_real_time(args):
     """``quad-fntsmc launch --compose --json`` in real time at the params file's rates (500/100
     Hz): the attitude loop's rate and odometry-to-wrench latency as its in-process monitor
     times them (publish to publish, ``command_timing`` of the result)."""
-    cmd = [sys.executable, '-m', 'quad_fntsmc.launcher', '--compose', '--json', '--quiet',
-           '--controller', args.controller,
-           '--duration', str(args.rt_seconds + args.settle_seconds)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
-                          env=launcher.child_env())
-    if proc.returncode != 0:
-        msg = f'launch --compose failed ({proc.returncode}):\n{proc.stderr[-3000:]}'
-        raise RuntimeError(msg)
-    return json.loads(proc.stdout.strip().splitlines()[-1])['command_timing']
+    return _launch_json(['--compose', '--controller', args.controller, '--duration',
+                         str(args.rt_seconds + args.settle_seconds)])['command_timing']
 
 
 def _config(args, lockstep, scenario):

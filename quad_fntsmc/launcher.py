@@ -411,14 +411,6 @@ def composed_ros_args(cfg, overrides_file, quiet=False):
     return args + (['--log-level', 'warn'] if quiet else [])
 
 
-def composed_command(cfg, overrides_file, python=None, monitored=False):
-    """argv of one ``nodes.composed`` process running every node of the graph on one executor
-    (``ros2 run quad_fntsmc composed`` with the launcher's parameters)."""
-    names = ','.join(name for name, _m in cfg.graph(monitored).nodes())
-    return [python or sys.executable, '-m', 'quad_fntsmc.nodes.composed', '--nodes', names,
-            *composed_ros_args(cfg, overrides_file)]
-
-
 def child_env():
     """Our environment, plus this package on PYTHONPATH (a source checkout run from anywhere)."""
     env = dict(os.environ)

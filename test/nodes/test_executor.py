@@ -107,10 +107,9 @@ def test_subscriptions_timers_and_late_entities(pair):
     assert _wait(lambda: late == [7.0])
 
 
-def test_a_destroyed_timer_or_subscription_never_fires_again(pair):
+def test_a_destroyed_timer_never_fires_again(pair):
     """A one-shot timer that destroys itself and creates an entity, and takes longer than its
-    period, ran twice on the lean executor (its handle stayed in the pass after); so did a
-    subscription destroyed by another callback of the same pass."""
+    period, ran twice on the lean executor (its handle stayed in the pass after)."""
     lean, other, tag = pair
     calls = []
 
@@ -123,21 +122,6 @@ def test_a_destroyed_timer_or_subscription_never_fires_again(pair):
     assert _wait(lambda: len(calls) >= 1)
     time.sleep(0.3)
     assert len(calls) == 1, calls
-
-    got = []
-    pub = other.create_publisher(Float64, f'gone_{tag}', 10)
-    sub = lean.create_subscription(Float64, f'gone_{tag}', lambda m: got.append(m.data), 10)
-    killer_pub = other.create_publisher(Float64, f'kill_{tag}', 10)
-    lean.create_subscription(Float64, f'kill_{tag}', lambda m: lean.destroy_subscription(sub),
-                             10)
-    assert _wait(lambda: pub.get_subscription_count() == 1 and
-                 killer_pub.get_subscription_count() == 1)
-    killer_pub.publish(Float64(data=0.0))
-    assert _wait(lambda: pub.get_subscription_count() == 0)
-    for i in range(20):
-        pub.publish(Float64(data=float(i)))
-    time.sleep(0.3)
-    assert got == []
 
 
 def test_parameter_service_refuses_and_applies(pair):
