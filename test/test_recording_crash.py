@@ -220,6 +220,24 @@ KEEPING_PACE = dict(flushes=4, interval_s=0.75, behind_s=0.3)
 """The graph keeps pace when the last ``flushes`` flushes came at most ``interval_s`` apart and
 each held ground truth at most ``behind_s`` older than its end."""
 
+LOOP_HZ = 250.0
+"""The attitude loop's and the plant's rate in the real-time flight [Hz] (hover's own: 500). At
+500 Hz the graph, the launcher's recorder and pytest need more than this 2-core VM gives in its
+slow state (a bare rclpy round trip 0.68 ms): the ground truth reached the recorder 0.3-2.2 s
+late for the whole 240 s allowed (a full-suite run failed so). What is tested is the bag, not the
+rate."""
+
+
+def _params_at(path, hz):
+    """The package's params file with the plant and the attitude loop at ``hz``, written to
+    ``path``."""
+    import yaml
+    data = yaml.safe_load((REPO / 'config' / 'quad_fntsmc.yaml').read_text())
+    data['/**/plant']['ros__parameters']['control_rate_hz'] = hz
+    data['/**/attitude_controller']['ros__parameters']['rate_hz'] = hz
+    path.write_text(yaml.safe_dump(data))
+    return path
+
 
 @pytest.mark.skipif(not _nodes_written(), reason='node modules not written yet')
 def test_sigkilled_launcher_leaves_a_readable_bag(ros_env, tmp_path):
@@ -238,6 +256,7 @@ def test_sigkilled_launcher_leaves_a_readable_bag(ros_env, tmp_path):
     env = dict(ros_env, TMPDIR=str(tmp_path / 'tmp'))  # the launcher's scratch dir
     proc = subprocess.Popen(
         [sys.executable, '-m', 'quad_fntsmc.launcher', '--scenario', 'hover', '--duration', '600',
+         '--params', str(_params_at(tmp_path / 'params.yaml', LOOP_HZ)),
          '--record', str(bag), '--quiet', '--startup-timeout', '240', '--stall-timeout', '60'],
         env=env, cwd=tmp_path, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE, text=True, process_group=0)

@@ -279,6 +279,28 @@ def _stop_signals_without_keyboard_interrupt():
     return ros_has_it.set
 
 
+TEARDOWN_S = 1.0
+"""Wall time a node process's ROS teardown (its nodes, executor and context, the DDS
+participant's deletion, the exit handlers) may take [s]; past it the process exits with its code
+without the rest (:func:`_bound_teardown`). A clean teardown takes 0.05-0.3 s here."""
+
+
+def _bound_teardown(code):
+    """Called as the teardown begins: flush the output, then make sure the process ends with
+    ``code`` within :data:`TEARDOWN_S` even if the teardown never returns.
+
+    What it guards against is in the middleware, not here: Fast DDS 2.14.5 can deadlock while it
+    deletes the participant (``nodes.exit_timer`` has the backtrace), inside
+    ``Node.destroy_node``, with the GIL held, so no Python thread can end the process: the timer
+    is a C one (:func:`quad_fntsmc.nodes.exit_timer.exit_after`). By then the node's work is done
+    and its output flushed; what is skipped is the participant's goodbye, so its peers drop it by
+    its lease (20 s) instead of at once. Without such a timer (not glibc Linux) the shutdown
+    watchdog is left (:data:`SHUTDOWN_GRACE_S`, exit 1)."""
+    from quad_fntsmc.nodes.exit_timer import exit_after
+    _flush()
+    exit_after(TEARDOWN_S, code)
+
+
 def _end_process(code, context):
     """End a node's process with ``code`` once its node and executor are torn down.
 
@@ -295,13 +317,18 @@ def _end_process(code, context):
     _flush_and_exit(code)
 
 
-def _flush_and_exit(code):
-    """Flush stdout and stderr (a closed or broken stream is skipped), then ``os._exit(code)``."""
+def _flush():
+    """Flush stdout and stderr (a closed or broken stream is skipped)."""
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
         except (OSError, ValueError):
             pass
+
+
+def _flush_and_exit(code):
+    """:func:`_flush`, then ``os._exit(code)``."""
+    _flush()
     os._exit(code)
 
 
@@ -361,6 +388,8 @@ def run(node_cls, args=None):
         if rclpy.ok():
             raise
     finally:
+        if process_main:
+            _bound_teardown(code if sys.exc_info()[0] is None else 1)
         if executor is not None:
             for node in nodes:
                 executor.remove_node(node)

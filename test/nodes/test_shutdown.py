@@ -187,3 +187,66 @@ def test_a_node_compiling_its_kernels_stops_within_2_s(ros_env, tmp_path, signum
     assert rc == 0, text
     assert 'stopped while compiling kernels' in text, text
     assert COMPILE_STOP_S - 0.05 < took < 2.0, f'{took:.2f} s to exit:\n{text}'
+
+
+TEARDOWN_DEADLOCK = r"""
+import ctypes, sys
+from rclpy.node import Node
+from quad_fntsmc.nodes.common import run
+
+pylib = ctypes.PyDLL(None)                      # PyDLL: the call keeps the GIL
+mutex = ctypes.create_string_buffer(64)         # zeroed: PTHREAD_MUTEX_INITIALIZER (glibc)
+
+
+class DeadlocksInTeardown(Node):
+    '''What Fast DDS 2.14.5 did in 1 of 11 SIGTERM stops of the graph (stress_lifecycle --dump):
+    a deadlock in C inside destroy_node, with the GIL held, so no Python thread runs again.'''
+
+    def __init__(self):
+        super().__init__('deadlocks_in_teardown')
+        self.create_timer(0.01, lambda: None)
+        print('spinning', flush=True)
+
+    def destroy_node(self):
+        print('tearing down', flush=True)
+        pylib.pthread_mutex_lock(mutex)
+        pylib.pthread_mutex_lock(mutex)
+
+
+sys.exit(run(DeadlocksInTeardown))
+"""
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_a_teardown_deadlocked_holding_the_gil_ends_with_exit_0(ros_env, tmp_path, signum):
+    """The teardown is bounded by a C timer (``nodes.exit_timer``): exit 0 about TEARDOWN_S after
+    it began, its output flushed, not the shutdown watchdog's exit 1 at SHUTDOWN_GRACE_S (which
+    is what happened before: the stop-signal thread waited for the GIL)."""
+    from quad_fntsmc.nodes.common import SHUTDOWN_GRACE_S, TEARDOWN_S
+    log = tmp_path / 'teardown.log'
+    rc, took = _stop(_start(TEARDOWN_DEADLOCK, ros_env, log, 'spinning'), signum,
+                     SHUTDOWN_GRACE_S + 10.0)
+    text = log.read_text()
+    assert rc == 0, text
+    assert 'tearing down' in text and 'Timeout' not in text, text
+    assert TEARDOWN_S - 0.05 < took < 2.0, f'{took:.2f} s to exit:\n{text}'
+
+
+def test_exit_timer_ends_the_process_with_its_code_and_only_when_due():
+    """``exit_after(0.3, 7)`` under a GIL-holding C deadlock: exit 7 after 0.3 s; a process that
+    ends first keeps its own exit code."""
+    stuck = ('import ctypes, time\nfrom quad_fntsmc.nodes.exit_timer import exit_after\n'
+             't = time.monotonic()\nassert exit_after({delay}, 7)\n'
+             'print("armed", flush=True)\n'
+             'm = ctypes.create_string_buffer(64)\nlib = ctypes.PyDLL(None)\n'
+             '{body}\n')
+    deadlock = 'lib.pthread_mutex_lock(m); lib.pthread_mutex_lock(m)'
+    sent = time.monotonic()
+    out = subprocess.run([sys.executable, '-c', stuck.format(delay=0.3, body=deadlock)],
+                         capture_output=True, text=True, timeout=30)
+    took = time.monotonic() - sent
+    assert out.returncode == 7 and out.stdout == 'armed\n', out
+    assert took > 0.3, took
+    out = subprocess.run([sys.executable, '-c', stuck.format(delay=5.0, body='raise SystemExit(3)')],
+                         capture_output=True, text=True, timeout=30)
+    assert out.returncode == 3, out
