@@ -263,9 +263,11 @@ def bench_lockstep_launch(args, compose=False):
 def bench_composed_real_time(args):
     """``quad-fntsmc launch --compose --json`` in real time at the params file's rates (500/100
     Hz): the attitude loop's rate and odometry-to-wrench latency as its in-process monitor
-    times them (publish to publish, ``command_timing`` of the result)."""
-    return _launch_json(['--compose', '--controller', args.controller, '--duration',
-                         str(args.rt_seconds + args.settle_seconds)])['command_timing']
+    times them (publish to publish, ``command_timing`` of the result), and under ``gc`` the
+    process's full garbage collections during the flight (``heap.FrozenHeap``)."""
+    result = _launch_json(['--compose', '--controller', args.controller, '--duration',
+                           str(args.rt_seconds + args.settle_seconds)])
+    return dict(result['command_timing'], gc=result.get('gc'))
 
 
 def _config(args, lockstep, scenario):
@@ -368,6 +370,10 @@ def main(argv=None):
         _row('--compose odom -> wrench p50 [ms]', f'{ct["p50_ms"]:.3f}', '', None)
         _row('--compose odom -> wrench p99 [ms]', f'{ct["p99_ms"]:.3f}',
              f'<= {COMPOSED_P99_TARGET_MS:g}', ct['p99_ms'] <= COMPOSED_P99_TARGET_MS)
+        _row('--compose odom -> wrench max [ms]', f'{ct["max_ms"]:.3f}', '', None)
+        if ct.get('gc'):
+            _row('--compose full gc in flight, max [ms]',
+                 f'{ct["gc"]["full_collections"]}, {ct["gc"]["max_pause_ms"]:.1f}', '', None)
     ln = results.get('lockstep_launch_composed')
     if ln:
         _row('lockstep RTF, launch --compose', f'{ln["real_time_factor"]:.2f}x',

@@ -40,6 +40,7 @@ from typing import Optional, Sequence
 
 from quad_fntsmc.errors import ConfigError, QuadFntsmcError
 from quad_fntsmc.graph import NODES, Graph
+from quad_fntsmc.heap import FrozenHeap
 
 PARAMS_FILE = 'quad_fntsmc.yaml'
 DEFAULT_CONTROLLER = 'fntsmc_rbfnn'
@@ -867,9 +868,10 @@ def _run(cfg, args, overrides_file):
     failure = None
     code = EXIT_OK
     wall_start = time.monotonic()
-    with _Interrupt() as interrupt:
+    with _Interrupt() as interrupt, FrozenHeap() as heap:
         try:
             driver.start()
+            heap.freeze()   # the monitor's and (--compose) the nodes' set-up
             while True:
                 monitor.spin_for(0.05)
                 if interrupt.signum is not None:
@@ -944,6 +946,7 @@ def _run(cfg, args, overrides_file):
         'wrench' if cfg.level == 'wrench' else 'rates' if cfg.level == 'rates' else
         'attitude_setpoint')
     result['undecodable'] = dict(capture.undecodable)
+    result['gc'] = heap.figures()
     result['nodes'] = [{'name': c.name, 'pid': c.pid, 'exit_code': exit_codes.get(c.name)}
                        for c in children]
     if isinstance(failure, Child):
