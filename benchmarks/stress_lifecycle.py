@@ -24,7 +24,12 @@ kernel cache): the plant was compiling its mixer at the SIGTERM, and its watchdo
 compiling at a stop signal now exits 0 at about 1 s: ``nodes.common.COMPILE_STOP_S``). Then
 ``--modes sigterm --runs 50 --dump``, twice: 49 of 50 each, a node stuck in ``rcl_node_fini`` as
 below (gdb: destroying its participant, Fast DDS ``set_listener`` waiting on a discovery listener
-callback that is blocked on a mutex). An
+callback that is blocked on a mutex), and once more in the first 11 runs of a third (then
+stopped); rclpy holds the GIL there, so the stop-signal thread could not run either. Since then a
+node's teardown is bounded by a C timer (``nodes/exit_timer.py``, ``nodes.common.TEARDOWN_S``):
+``--modes sigterm --runs 50 --dump`` 50 of 50 (slowest 0.16 s), ``--modes sigint,sigterm --runs 80
+--dump`` 80 of 80 (0.16 s); the deadlock did not come up in those (the timer's path is tested in
+``test/nodes/test_shutdown.py``). An
 earlier ``--runs 200 --dump``, stopped after 152 runs: 38 of 38 for sigterm, peer and launcher,
 sigint 37 of 38, the plant once stuck in ``rcl_node_fini`` (rclpy ``Node.destroy_node``), ended
 by its shutdown watchdog at 3 s with exit 1. Before the fixes of ``nodes/common.run`` and the UDP profile
