@@ -1,12 +1,13 @@
 """Keep a run's set-up out of the garbage collector's full collections while the run goes on.
 
 A full (generation-2) collection walks every container object the process holds. With numba,
-llvmlite, scipy, rclpy, rosbags and the composed nodes loaded in the launcher's process, one took
-36-96 ms early in a ``launch --compose`` flight and 284 ms near the end of a 40 s one (gc
-callbacks, a throw-away hook), and the collector runs one whenever the objects that survived its
-younger collections have grown by a quarter: during the flight, in whatever callback was
-allocating. With ``--compose`` that callback is the control loop, so a 500 Hz loop lost 20-140
-steps each time; in the separate-process graph the monitor fell behind its subscriptions.
+llvmlite, scipy, rclpy, rosbags and the composed nodes loaded in the launcher's process, one came
+in the middle of a 60 s ``launch --compose`` flight and took 105 ms, and in a 40 s flight of the
+separate processes the launcher had one of 284 ms (gc callbacks, a throw-away hook). The
+collector runs one whenever the objects that survived its younger collections have grown by a
+quarter: during the flight, in whatever callback was allocating. With ``--compose`` that
+callback is the control loop: the command that waited for the 105 ms one came 107 ms after its
+odometry, some 50 steps of a 500 Hz loop.
 
 ``gc.freeze()`` moves every object tracked at that moment to a permanent generation that
 collections skip; objects freed by their reference count still are. :class:`FrozenHeap` freezes

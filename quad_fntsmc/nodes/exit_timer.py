@@ -5,9 +5,9 @@ DDS participant's deletion), which holds the GIL for as long as it runs. Fast DD
 deadlock there (``benchmarks/stress_lifecycle.py --dump``, gdb): ``rmw_fastrtps``'s
 ``destroy_participant`` calls ``DomainParticipant::set_listener``, which waits for the discovery
 callbacks in progress to end, while one of them (``onReaderDiscovery``, a peer's reader being
-removed as the whole graph stops) waits on a mutex inside the participant that the waiting side
-holds. Nothing in the process then runs Python again: the stop-signal thread was seen waiting
-for the GIL. A timer made with ``timer_create(SIGEV_THREAD)`` runs its notify function in a new
+removed as the whole graph stops) is blocked on a mutex and never ends (the stacks do not show
+who holds it). Nothing in the process then runs Python again: the stop-signal thread was seen
+waiting for the GIL. A timer made with ``timer_create(SIGEV_THREAD)`` runs its notify function in a new
 C thread of the C library, so ``_exit`` is reached whatever holds the GIL.
 
 Linux with glibc (``timer_create`` in libc from glibc 2.34, in librt before). Elsewhere
