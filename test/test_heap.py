@@ -3,7 +3,22 @@ while it runs, and back in them after."""
 
 import gc
 
+import pytest
+
 from quad_fntsmc.heap import FrozenHeap
+
+
+@pytest.fixture(autouse=True)
+def _only_explicit_collections():
+    """Automatic collections off, so each full collection is one the test makes (an automatic
+    one could do the refreeze early)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 class _Node:
