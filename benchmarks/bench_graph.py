@@ -267,7 +267,7 @@ def bench_composed_real_time(args):
     process's full garbage collections during the flight (``heap.FrozenHeap``)."""
     result = _launch_json(['--compose', '--controller', args.controller, '--duration',
                            str(args.rt_seconds + args.settle_seconds)])
-    return dict(result['command_timing'], gc=result.get('gc'))
+    return dict(result['command_timing'], gc=result['gc'])
 
 
 def _config(args, lockstep, scenario):
@@ -371,9 +371,8 @@ def main(argv=None):
         _row('--compose odom -> wrench p99 [ms]', f'{ct["p99_ms"]:.3f}',
              f'<= {COMPOSED_P99_TARGET_MS:g}', ct['p99_ms'] <= COMPOSED_P99_TARGET_MS)
         _row('--compose odom -> wrench max [ms]', f'{ct["max_ms"]:.3f}', '', None)
-        if ct.get('gc'):
-            _row('--compose full gc in flight, max [ms]',
-                 f'{ct["gc"]["full_collections"]}, {ct["gc"]["max_pause_ms"]:.1f}', '', None)
+        _row('--compose full gc in flight, max [ms]',
+             f'{ct["gc"]["full_collections"]}, {ct["gc"]["max_pause_ms"]:.1f}', '', None)
     ln = results.get('lockstep_launch_composed')
     if ln:
         _row('lockstep RTF, launch --compose', f'{ln["real_time_factor"]:.2f}x',

@@ -22,6 +22,7 @@ from quad_fntsmc.domain import dds_env, ignores_local_endpoints
 from quad_fntsmc.errors import ConfigError, LinkError
 from quad_fntsmc.nodes import conversions as C, qos
 from quad_fntsmc.nodes.cdr import CdrError
+from quad_fntsmc.nodes.exit_timer import exit_after
 from quad_fntsmc.nodes.params import declare
 
 DIAGNOSTICS_PERIOD_S = 0.5
@@ -296,7 +297,6 @@ def _bound_teardown(code):
     and its output flushed; what is skipped is the participant's goodbye, so its peers drop it by
     its lease (20 s) instead of at once. Without such a timer (not glibc Linux) the shutdown
     watchdog is left (:data:`SHUTDOWN_GRACE_S`, exit 1)."""
-    from quad_fntsmc.nodes.exit_timer import exit_after
     _flush()
     exit_after(TEARDOWN_S, code)
 

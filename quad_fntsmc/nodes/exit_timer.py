@@ -76,7 +76,7 @@ def exit_after(seconds, code):
     if rt.timer_create(CLOCK_MONOTONIC, ctypes.byref(event), ctypes.byref(timer)) != 0:
         return False
     whole = int(seconds)
-    spec = _ITimerSpec(value=_TimeSpec(whole, max(1, int((seconds - whole) * 1e9))))
+    spec = _ITimerSpec(value=_TimeSpec(whole, int((seconds - whole) * 1e9)))
     if rt.timer_settime(timer, 0, ctypes.byref(spec), None) != 0:
         rt.timer_delete(timer)
         return False
